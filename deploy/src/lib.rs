@@ -1,0 +1,27 @@
+//! cpgrl's robot controller: everything that runs on the A1 and, identically, inside
+//! every simulated actor — so what was trained is what is deployed.
+//!
+//! One module per equation group of the paper (Bellegarda & Ijspeert, RA-L 2022):
+//! - [`cpg`]: the per-leg oscillators (eq. 4–6) and their exact integrator;
+//! - [`coupled`]: the open-loop coupled network (eq. 1–2) with ready gaits;
+//! - [`foot`]: oscillator state → foot target in the hip frame (eq. 7–9);
+//! - [`kinematics`]: A1 leg FK, Jacobian and closed-form IK;
+//! - [`pd`]: joint PD with torque limit;
+//! - [`action`]: network output → CPG setpoints (or Joint-PD targets);
+//! - [`obs`]: the named observation terms and the full / medium / minimal layouts;
+//! - [`controller`]: the 1 kHz tick that chains CPG → foot → IK → PD;
+//! - [`model`]: the A1 numbers shared by all of the above (joint order, limits, geometry).
+//!
+//! Everything here is pure math without I/O and without allocation per tick.
+
+pub mod action;
+pub mod controller;
+pub mod coupled;
+pub mod cpg;
+pub mod foot;
+pub mod kinematics;
+pub mod model;
+pub mod obs;
+pub mod pd;
+
+pub use model::{JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEGS};
