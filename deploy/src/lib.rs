@@ -10,6 +10,7 @@
 //! - [`action`]: network output → CPG setpoints (or Joint-PD targets);
 //! - [`obs`]: the named observation terms and the full / medium / minimal layouts;
 //! - [`controller`]: the 1 kHz tick that chains CPG → foot → IK → PD;
+//! - [`state`]: the [`state::RobotState`] both the simulator and the robot fill;
 //! - [`model`]: the A1 numbers shared by all of the above (joint order, limits, geometry).
 //!
 //! Everything here is pure math without I/O and without allocation per tick.
@@ -23,5 +24,6 @@ pub mod kinematics;
 pub mod model;
 pub mod obs;
 pub mod pd;
+pub mod state;
 
 pub use model::{JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEGS};
