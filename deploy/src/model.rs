@@ -37,7 +37,10 @@ pub const VELOCITY_LIMIT: f64 = 21.0;
 /// Joint position limits (lower, upper) per joint type: hip, thigh, calf (rad), from the URDF.
 pub const JOINT_LIMITS: [(f64, f64); 3] = [
     (-0.802_851_455_917, 0.802_851_455_917),
-    (-1.047_197_551_2, 4.188_790_204_79),
+    (
+        -std::f64::consts::FRAC_PI_3,
+        4.0 * std::f64::consts::FRAC_PI_3,
+    ),
     (-2.696_533_694_33, -0.916_297_857_297),
 ];
 
