@@ -14,6 +14,7 @@
 //!
 //! Everything here is pure math without I/O and without allocation per tick.
 
+pub mod a1;
 pub mod action;
 pub mod controller;
 pub mod coupled;
