@@ -11,9 +11,10 @@
 //! - [`obs`]: the named observation terms and the full / medium / minimal layouts;
 //! - [`controller`]: the 1 kHz tick that chains CPG → foot → IK → PD;
 //! - [`state`]: the [`state::RobotState`] both the simulator and the robot fill;
-//! - [`model`]: the A1 numbers shared by all of the above (joint order, limits, geometry).
+//! - [`model`]: the A1 numbers shared by all of the above (joint order, limits, geometry);
+//! - [`a1`]: the Unitree A1 low-level UDP wire codec and robot drivers (UDP, dry run).
 //!
-//! Everything here is pure math without I/O and without allocation per tick.
+//! Everything except [`a1::driver`] is pure math without I/O and without allocation per tick.
 
 pub mod a1;
 pub mod action;
