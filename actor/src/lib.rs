@@ -1,1 +1,17 @@
-//! actor crate.
+//! The actors' world: the rapier A1 ([`robot`], [`sim`]), the CPG-RL environment
+//! ([`env`], [`reward`], [`config`]) and vectorized stepping ([`vec_env`]). Every
+//! environment runs the deploy crate's controller, so what is trained is what is deployed.
+
+pub mod config;
+pub mod env;
+pub mod reward;
+pub mod vec_env;
+
+/// Resolve a path from a config: absolute paths as given; relative paths against the
+/// current directory if they exist there, else against the workspace root.
+pub fn resolve_path(p: &std::path::Path) -> std::path::PathBuf {
+    if p.is_absolute() || p.exists() {
+        return p.to_path_buf();
+    }
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+}

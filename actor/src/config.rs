@@ -1,0 +1,298 @@
+//! Environment configuration: every number an environment is built from, loaded from TOML
+//! with unknown keys refused and ranges validated. Defaults are the paper's (and, where
+//! the paper is silent, the public values in `shared/facts/cpg_rl_public_values.md`).
+
+use crate::reward::RewardConfig;
+use crate::sim::SimConfig;
+use deploy::obs::ObsSpace;
+use deploy::pd::PdGains;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use thiserror::Error;
+
+/// Configuration errors.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    /// TOML syntax or an unknown / mistyped key.
+    #[error("config parse error: {0}")]
+    Parse(#[from] toml::de::Error),
+    /// Reading the file failed.
+    #[error("reading config {path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// A value is out of its valid range.
+    #[error("invalid config value `{key}`: {why}")]
+    Invalid {
+        /// Dotted key.
+        key: &'static str,
+        /// Explanation.
+        why: String,
+    },
+}
+
+/// A closed interval [lo, hi] sampled uniformly.
+pub type Range = [f64; 2];
+
+/// Action space of the environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionSpaceKind {
+    /// CPG-RL (μ, ω, ψ per leg).
+    Cpg,
+    /// Joint-PD baseline (offsets from the nominal pose).
+    JointPd,
+}
+
+/// Velocity commands, resampled every `resample_s` seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommandConfig {
+    /// vx* range (m/s).
+    pub vx: Range,
+    /// vy* range (m/s).
+    pub vy: Range,
+    /// ωz* range (rad/s).
+    pub yaw_rate: Range,
+    /// Resampling period (s).
+    pub resample_s: f64,
+}
+
+impl CommandConfig {
+    /// The paper's forward task: vx* ∈ [0.2, 1].
+    pub const FORWARD: Self = Self { vx: [0.2, 1.0], vy: [0.0, 0.0], yaw_rate: [0.0, 0.0], resample_s: 5.0 };
+    /// The paper's omnidirectional task: vx*, vy* ∈ [−1, 1] m/s, ωz* ∈ [−1, 1] rad/s.
+    pub const OMNI: Self = Self { vx: [-1.0, 1.0], vy: [-1.0, 1.0], yaw_rate: [-1.0, 1.0], resample_s: 5.0 };
+    /// The minimal-observation task: vx* = 0.5 only.
+    pub const FIXED_HALF: Self = Self { vx: [0.5, 0.5], vy: [0.0, 0.0], yaw_rate: [0.0, 0.0], resample_s: 5.0 };
+}
+
+impl Default for CommandConfig {
+    fn default() -> Self {
+        Self::FORWARD
+    }
+}
+
+/// How the oscillator phases start an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitPhase {
+    /// One leg's phase uniform in [0, 2π), the others at trot offsets from it.
+    Trot,
+    /// Every leg's phase independent and uniform in [0, 2π).
+    Random,
+}
+
+/// CPG and foot-mapping parameters, sampled per episode where given as ranges.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CpgConfig {
+    /// Convergence factor a.
+    pub a: f64,
+    /// Step-length scale d_step (m).
+    pub d_step: f64,
+    /// Body height h range (m).
+    pub h: Range,
+    /// Swing clearance g_c range (m).
+    pub g_c: Range,
+    /// Stance penetration g_p range (m).
+    pub g_p: Range,
+    /// Minimum h − g_c (m), enforced by resampling g_c.
+    pub min_h_minus_g_c: f64,
+    /// Initial amplitude range.
+    pub init_r: Range,
+    /// Initial phases.
+    pub init_phase: InitPhase,
+    /// Initial orientation φ range (rad).
+    pub init_phi: Range,
+}
+
+impl Default for CpgConfig {
+    fn default() -> Self {
+        Self {
+            a: 150.0,
+            d_step: 0.15,
+            h: [0.22, 0.32],
+            g_c: [0.07, 0.12],
+            g_p: [0.0, 0.02],
+            min_h_minus_g_c: 0.07,
+            init_r: [1.0, 2.0],
+            init_phase: InitPhase::Trot,
+            init_phi: [-std::f64::consts::PI / 12.0, std::f64::consts::PI / 12.0],
+        }
+    }
+}
+
+/// Domain randomization (constant within an episode except the pushes).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RandomizationConfig {
+    /// Master switch.
+    pub enabled: bool,
+    /// Foot–ground friction coefficient range.
+    pub friction: Range,
+    /// Limb mass scale range (±20 %).
+    pub limb_mass_scale: Range,
+    /// Added trunk mass range (kg).
+    pub added_base_mass: Range,
+    /// Push period (s); 0 disables pushes.
+    pub push_interval_s: f64,
+    /// Largest push velocity (m/s), in a random horizontal direction.
+    pub push_max: f64,
+}
+
+impl Default for RandomizationConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            friction: [0.3, 1.0],
+            limb_mass_scale: [0.8, 1.2],
+            added_base_mass: [0.0, 5.0],
+            push_interval_s: 15.0,
+            push_max: 0.5,
+        }
+    }
+}
+
+/// Everything an environment is built from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// URDF of the robot (relative paths resolve against the workspace root).
+    pub urdf: PathBuf,
+    /// Physics settings.
+    pub sim: SimConfig,
+    /// Physics steps per policy step (10: 1 kHz physics, 100 Hz policy).
+    pub decimation: usize,
+    /// Action space.
+    pub action_space: ActionSpaceKind,
+    /// Observation space.
+    pub obs: ObsSpace,
+    /// Episode length (s).
+    pub episode_s: f64,
+    /// Commands.
+    pub command: CommandConfig,
+    /// Oscillators and foot mapping.
+    pub cpg: CpgConfig,
+    /// PD gains.
+    pub gains: PdGains,
+    /// Joint-PD action scale (rad).
+    pub joint_pd_scale: f64,
+    /// Randomization.
+    pub randomization: RandomizationConfig,
+    /// Added load on the trunk for evaluation (kg), on top of any randomization.
+    pub eval_load_kg: f64,
+    /// Reward.
+    pub reward: RewardConfig,
+    /// Foot friction when randomization is off.
+    pub friction: f64,
+    /// Spawn height of the trunk above the nominal standing height (m).
+    pub spawn_clearance: f64,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            urdf: PathBuf::from("configs/robots/a1.urdf"),
+            sim: SimConfig::default(),
+            decimation: 10,
+            action_space: ActionSpaceKind::Cpg,
+            obs: ObsSpace::Full,
+            episode_s: 20.0,
+            command: CommandConfig::FORWARD,
+            cpg: CpgConfig::default(),
+            gains: PdGains::PAPER,
+            joint_pd_scale: 0.25,
+            randomization: RandomizationConfig::default(),
+            eval_load_kg: 0.0,
+            reward: RewardConfig::default(),
+            friction: 0.8,
+            spawn_clearance: 0.01,
+        }
+    }
+}
+
+fn check_range(key: &'static str, r: Range, lo: f64, hi: f64) -> Result<(), ConfigError> {
+    if !(r[0].is_finite() && r[1].is_finite()) || r[0] > r[1] || r[0] < lo || r[1] > hi {
+        return Err(ConfigError::Invalid {
+            key,
+            why: format!("range {r:?} must be finite, ordered and within [{lo}, {hi}]"),
+        });
+    }
+    Ok(())
+}
+
+fn check(key: &'static str, ok: bool, why: impl Into<String>) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid { key, why: why.into() })
+    }
+}
+
+impl EnvConfig {
+    /// Parse and validate TOML.
+    pub fn from_toml_str(s: &str) -> Result<Self, ConfigError> {
+        let c: Self = toml::from_str(s)?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Read, parse and validate a TOML file.
+    pub fn from_file(path: impl Into<PathBuf>) -> Result<Self, ConfigError> {
+        let path = path.into();
+        let s = std::fs::read_to_string(&path).map_err(|source| ConfigError::Io { path: path.clone(), source })?;
+        Self::from_toml_str(&s)
+    }
+
+    /// Policy period (s).
+    pub fn policy_dt(&self) -> f64 {
+        self.sim.dt * self.decimation as f64
+    }
+
+    /// Episode length in policy steps.
+    pub fn max_episode_steps(&self) -> u64 {
+        (self.episode_s / self.policy_dt()).round() as u64
+    }
+
+    /// Check every value.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check("sim.dt", self.sim.dt.is_finite() && self.sim.dt > 0.0 && self.sim.dt <= 0.01, "must be in (0, 0.01] s")?;
+        check("decimation", (1..=100).contains(&self.decimation), "must be in 1..=100")?;
+        check("episode_s", self.episode_s.is_finite() && self.episode_s > 0.0, "must be positive")?;
+        check("command.resample_s", self.command.resample_s.is_finite() && self.command.resample_s > 0.0, "must be positive")?;
+        check_range("command.vx", self.command.vx, -3.0, 3.0)?;
+        check_range("command.vy", self.command.vy, -3.0, 3.0)?;
+        check_range("command.yaw_rate", self.command.yaw_rate, -3.0, 3.0)?;
+        check_range("cpg.h", self.cpg.h, 0.1, 0.38)?;
+        check_range("cpg.g_c", self.cpg.g_c, 0.0, 0.2)?;
+        check_range("cpg.g_p", self.cpg.g_p, 0.0, 0.05)?;
+        check_range("cpg.init_r", self.cpg.init_r, 1.0, 2.0)?;
+        check_range("cpg.init_phi", self.cpg.init_phi, -std::f64::consts::PI, std::f64::consts::PI)?;
+        check("cpg.a", self.cpg.a.is_finite() && self.cpg.a > 0.0, "must be positive")?;
+        check("cpg.d_step", self.cpg.d_step.is_finite() && (0.0..=0.3).contains(&self.cpg.d_step), "must be in [0, 0.3] m")?;
+        check(
+            "cpg.min_h_minus_g_c",
+            self.cpg.h[0] - self.cpg.g_c[0] >= self.cpg.min_h_minus_g_c - 1e-12,
+            "the smallest h minus the smallest g_c is below the guard; no sample could satisfy it",
+        )?;
+        check("gains", self.gains.kp >= 0.0 && self.gains.kd >= 0.0 && self.gains.torque_limit > 0.0, "kp, kd ≥ 0 and torque_limit > 0")?;
+        check("joint_pd_scale", self.joint_pd_scale.is_finite() && self.joint_pd_scale > 0.0, "must be positive")?;
+        let r = &self.randomization;
+        check_range("randomization.friction", r.friction, 0.0, 3.0)?;
+        check_range("randomization.limb_mass_scale", r.limb_mass_scale, 0.1, 3.0)?;
+        check_range("randomization.added_base_mass", r.added_base_mass, 0.0, 50.0)?;
+        check("randomization.push_interval_s", r.push_interval_s.is_finite() && r.push_interval_s >= 0.0, "must be ≥ 0")?;
+        check("randomization.push_max", r.push_max.is_finite() && r.push_max >= 0.0, "must be ≥ 0")?;
+        check("eval_load_kg", self.eval_load_kg.is_finite() && (0.0..=100.0).contains(&self.eval_load_kg), "must be in [0, 100] kg")?;
+        check("friction", self.friction.is_finite() && self.friction > 0.0, "must be positive")?;
+        check("spawn_clearance", self.spawn_clearance.is_finite() && (0.0..=0.5).contains(&self.spawn_clearance), "must be in [0, 0.5] m")?;
+        if self.obs != ObsSpace::Full && self.action_space == ActionSpaceKind::JointPd {
+            tracing::warn!("Joint-PD with a non-full observation: the policy cannot see the joint state");
+        }
+        Ok(())
+    }
+}
