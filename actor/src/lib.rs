@@ -1,10 +1,14 @@
-//! The actors' world: the rapier A1 ([`robot`], [`sim`]), the CPG-RL environment
+//! The actors' world: the rapier A1 ([`robot`]: URDF → rapier, [`sim`]: one world with
+//! many robots, [`measure`]: fidelity and cost measurements), the CPG-RL environment
 //! ([`env`], [`reward`], [`config`]) and vectorized stepping ([`vec_env`]). Every
 //! environment runs the deploy crate's controller, so what is trained is what is deployed.
 
 pub mod config;
 pub mod env;
+pub mod measure;
 pub mod reward;
+pub mod robot;
+pub mod sim;
 pub mod vec_env;
 
 /// Resolve a path from a config: absolute paths as given; relative paths against the
