@@ -200,8 +200,26 @@ pub fn swing_energy(model: Arc<RobotModel>, mut config: SimConfig, seconds: f64)
     }
 }
 
-/// Cost of standing robots under PD: µs per robot-step (median over `reps`), with
-/// `robots` robots in one world, or in `robots` separate worlds if `separate_worlds`.
+/// CPU time of the calling thread (s), from `/proc/thread-self/schedstat` (ns resolution);
+/// `None` where that file does not exist. Robust to other processes sharing the cores.
+pub fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+/// One timing repetition: wall-clock and thread-CPU µs per robot-step.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Timing {
+    /// Wall-clock µs per robot-step.
+    pub wall_us: f64,
+    /// Thread CPU µs per robot-step (NaN if unavailable).
+    pub cpu_us: f64,
+}
+
+/// Cost of standing robots under PD (PD + torque application + state readout + step),
+/// µs per robot-step for each of `reps` repetitions, with `robots` robots in one world, or
+/// in `robots` separate worlds if `separate_worlds`.
 pub fn time_per_robot_step(
     model: Arc<RobotModel>,
     config: SimConfig,
@@ -209,7 +227,7 @@ pub fn time_per_robot_step(
     separate_worlds: bool,
     steps: usize,
     reps: usize,
-) -> Vec<f64> {
+) -> Vec<Timing> {
     let mut sims: Vec<Sim> = if separate_worlds {
         (0..robots)
             .map(|_| Sim::new(model.clone(), config.clone(), 1))
@@ -225,15 +243,33 @@ pub fn time_per_robot_step(
     }
     (0..reps)
         .map(|_| {
+            let c0 = thread_cpu_seconds();
             let t = Instant::now();
             for _ in 0..steps {
                 for s in &mut sims {
                     pd_step(s);
                 }
             }
-            t.elapsed().as_secs_f64() * 1e6 / (steps * robots) as f64
+            let wall = t.elapsed().as_secs_f64();
+            let cpu = match (c0, thread_cpu_seconds()) {
+                (Some(a), Some(b)) => b - a,
+                _ => f64::NAN,
+            };
+            let per = 1e6 / (steps * robots) as f64;
+            Timing {
+                wall_us: wall * per,
+                cpu_us: cpu * per,
+            }
         })
         .collect()
+}
+
+/// Medians of the wall and CPU columns.
+pub fn median_timing(v: &[Timing]) -> Timing {
+    Timing {
+        wall_us: median(&v.iter().map(|t| t.wall_us).collect::<Vec<_>>()),
+        cpu_us: median(&v.iter().map(|t| t.cpu_us).collect::<Vec<_>>()),
+    }
 }
 
 /// Median of a slice (NaN for an empty one).
@@ -246,5 +282,42 @@ pub fn median(v: &[f64]) -> f64 {
         v[v.len() / 2]
     } else {
         0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2])
+    }
+}
+
+/// Result of [`drop_impact`].
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DropReport {
+    /// Largest joint anchor error during the drop and landing (m).
+    pub max_anchor_error: f64,
+    /// Lowest trunk height reached (m).
+    pub min_height: f64,
+    /// Trunk height after 1.5 s (m).
+    pub final_height: f64,
+}
+
+/// A dynamic check: the robot at the nominal pose dropped from 0.25 m above standing height
+/// with PD on; anchor error through the impact.
+pub fn drop_impact(model: Arc<RobotModel>, config: SimConfig) -> DropReport {
+    let mut sim = Sim::new(model, config, 1);
+    let h = analytic_stand_height(&LegGeometry::a1(), &NOMINAL_JOINT_POS);
+    sim.reset_robot(
+        0,
+        &BasePose::upright(h + 0.25),
+        &NOMINAL_JOINT_POS,
+        &[0.0; NUM_JOINTS],
+    );
+    let n = (1.5 / sim.dt()).round() as usize;
+    let mut anchor: f64 = 0.0;
+    let mut min_h = f64::INFINITY;
+    for _ in 0..n {
+        pd_step(&mut sim);
+        anchor = anchor.max(sim.max_anchor_error(0));
+        min_h = min_h.min(sim.robot_state(0).base_pos[2]);
+    }
+    DropReport {
+        max_anchor_error: anchor,
+        min_height: min_h,
+        final_height: sim.robot_state(0).base_pos[2],
     }
 }

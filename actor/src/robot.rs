@@ -557,7 +557,7 @@ impl RobotModel {
             }
         });
         if joint_model == JointModel::Multibody {
-            // Armature: rapier's own per-DoF reflected inertia.
+            // Armature: rapier's own per-DoF reflected inertia; no hidden damping.
             for j in &joints {
                 let j: &JointHandles = j;
                 if let Some(h) = j.multibody {
@@ -566,6 +566,10 @@ impl RobotModel {
                         if let Some(id) = id {
                             mb.armature_mut()[id] = self.armature as f32;
                         }
+                        // rapier gives every angular DoF (the free root's too) a default
+                        // damping of 0.1 N·m·s/rad; the model has none (impulse joints
+                        // have none either).
+                        mb.damping_mut().fill(0.0);
                     }
                 }
             }

@@ -92,12 +92,14 @@ pub struct SimConfig {
     pub gravity: f64,
 }
 
+/// Defaults chosen by measurement (`docs/sim_choice.md`): impulse joints, 2 solver
+/// iterations, dt 1 ms, a 1 km cuboid ground, gyroscopic forces on.
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
             dt: 0.001,
             joint_model: JointModel::Impulse,
-            solver_iterations: 4,
+            solver_iterations: 2,
             pgs_iterations: 1,
             stabilization_iterations: 1,
             contact_clustering: true,
@@ -106,7 +108,7 @@ impl Default for SimConfig {
             coulomb_friction: false,
             ccd: false,
             gyroscopic: true,
-            ground: GroundShape::HalfSpace,
+            ground: GroundShape::Cuboid { half_extent: 500.0 },
             ground_friction: 1.0,
             foot_friction: 1.0,
             body_friction: 0.5,
@@ -119,7 +121,8 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
-    /// The faster preset: dt = 2 ms, otherwise the defaults.
+    /// The faster preset: dt = 2 ms (half the cost per simulated second; fidelity measured
+    /// in `docs/sim_choice.md`, about that of 1 iteration at 1 ms), otherwise the defaults.
     pub fn fast() -> Self {
         Self {
             dt: 0.002,
@@ -448,7 +451,13 @@ impl Sim {
     /// World position of a foot centre (m, relative to the robot's origin).
     pub fn foot_position(&self, robot: usize, leg: usize) -> [f64; 3] {
         let r = &self.robots[robot];
-        let p = self.world.colliders[r.handles.feet[leg]].translation();
+        // From the body pose (collider poses are only synchronised by the next step).
+        let c = &self.world.colliders[r.handles.feet[leg]];
+        let local = c.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+        let body = c
+            .parent()
+            .map_or(Pose::IDENTITY, |b| *self.world.bodies[b].position());
+        let p = (body * local).translation;
         [
             p.x as f64 - r.origin[0],
             p.y as f64 - r.origin[1],

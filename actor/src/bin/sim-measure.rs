@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use actor::measure::{median, stand, swing_energy, time_per_robot_step};
+use actor::measure::{drop_impact, median_timing, stand, swing_energy, time_per_robot_step};
 use actor::robot::{JointModel, RobotModel, RobotModelOptions};
 use actor::sim::{GroundShape, SimConfig};
 use clap::Parser;
@@ -14,7 +14,7 @@ struct Args {
     /// impulse | multibody
     #[arg(long, default_value = "impulse")]
     joints: String,
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 2)]
     iters: usize,
     #[arg(long, default_value_t = 1)]
     stab_iters: usize,
@@ -42,9 +42,9 @@ struct Args {
     no_gyro: bool,
     #[arg(long)]
     warmstart_joints: bool,
-    /// Ground as a 100 m cuboid instead of a halfspace.
+    /// Ground as a halfspace instead of the default cuboid.
     #[arg(long)]
-    cuboid_ground: bool,
+    halfspace_ground: bool,
     /// Keep fixed links (feet, imu) as separate bodies.
     #[arg(long)]
     no_merge: bool,
@@ -84,10 +84,10 @@ fn main() -> anyhow::Result<()> {
         ccd: a.ccd,
         gyroscopic: !a.no_gyro,
         warmstart_joints: a.warmstart_joints,
-        ground: if a.cuboid_ground {
-            GroundShape::Cuboid { half_extent: 100.0 }
-        } else {
+        ground: if a.halfspace_ground {
             GroundShape::HalfSpace
+        } else {
+            GroundShape::Cuboid { half_extent: 500.0 }
         },
         ..SimConfig::default()
     };
@@ -98,19 +98,25 @@ fn main() -> anyhow::Result<()> {
         let n: usize = n.parse()?;
         let st = (steps / n.max(1)).max(200) * if n == 1 { 2 } else { 1 };
         let v = time_per_robot_step(model.clone(), cfg.clone(), n, false, st, a.reps);
-        cost.insert(format!("us_{n}_in_one_world"), median(&v).into());
+        cost.insert(
+            format!("us_{n}_in_one_world"),
+            serde_json::to_value(median_timing(&v))?,
+        );
     }
     for n in a.separate.split(',').filter(|s| !s.is_empty()) {
         let n: usize = n.parse()?;
         let st = (steps / n.max(1)).max(200);
         let v = time_per_robot_step(model.clone(), cfg.clone(), n, true, st, a.reps);
-        cost.insert(format!("us_{n}_worlds"), median(&v).into());
+        cost.insert(
+            format!("us_{n}_worlds"),
+            serde_json::to_value(median_timing(&v))?,
+        );
     }
     let mut out = serde_json::json!({
         "label": label, "joints": a.joints, "iters": a.iters, "stab_iters": a.stab_iters,
         "dt": a.dt, "clustering": !a.no_clustering, "recycling": !a.no_recycling,
         "coulomb": a.coulomb, "ccd": a.ccd, "gyro": !a.no_gyro, "merge": !a.no_merge,
-        "cuboid_ground": a.cuboid_ground, "armature": a.armature,
+        "halfspace_ground": a.halfspace_ground, "armature": a.armature,
         "warmstart_joints": a.warmstart_joints, "cost": cost,
     });
     if !a.cost_only {
@@ -119,6 +125,7 @@ fn main() -> anyhow::Result<()> {
         out["stand"] = serde_json::to_value(&s)?;
         out["stand"]["height_error"] = (s.height - s.analytic_height).into();
         out["swing"] = serde_json::to_value(&e)?;
+        out["drop"] = serde_json::to_value(drop_impact(model.clone(), cfg.clone()))?;
     }
     let line = serde_json::to_string(&out)?;
     use std::io::Write;
