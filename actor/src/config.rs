@@ -63,11 +63,26 @@ pub struct CommandConfig {
 
 impl CommandConfig {
     /// The paper's forward task: vx* ∈ [0.2, 1].
-    pub const FORWARD: Self = Self { vx: [0.2, 1.0], vy: [0.0, 0.0], yaw_rate: [0.0, 0.0], resample_s: 5.0 };
+    pub const FORWARD: Self = Self {
+        vx: [0.2, 1.0],
+        vy: [0.0, 0.0],
+        yaw_rate: [0.0, 0.0],
+        resample_s: 5.0,
+    };
     /// The paper's omnidirectional task: vx*, vy* ∈ [−1, 1] m/s, ωz* ∈ [−1, 1] rad/s.
-    pub const OMNI: Self = Self { vx: [-1.0, 1.0], vy: [-1.0, 1.0], yaw_rate: [-1.0, 1.0], resample_s: 5.0 };
+    pub const OMNI: Self = Self {
+        vx: [-1.0, 1.0],
+        vy: [-1.0, 1.0],
+        yaw_rate: [-1.0, 1.0],
+        resample_s: 5.0,
+    };
     /// The minimal-observation task: vx* = 0.5 only.
-    pub const FIXED_HALF: Self = Self { vx: [0.5, 0.5], vy: [0.0, 0.0], yaw_rate: [0.0, 0.0], resample_s: 5.0 };
+    pub const FIXED_HALF: Self = Self {
+        vx: [0.5, 0.5],
+        vy: [0.0, 0.0],
+        yaw_rate: [0.0, 0.0],
+        resample_s: 5.0,
+    };
 }
 
 impl Default for CommandConfig {
@@ -229,7 +244,10 @@ fn check(key: &'static str, ok: bool, why: impl Into<String>) -> Result<(), Conf
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::Invalid { key, why: why.into() })
+        Err(ConfigError::Invalid {
+            key,
+            why: why.into(),
+        })
     }
 }
 
@@ -244,7 +262,10 @@ impl EnvConfig {
     /// Read, parse and validate a TOML file.
     pub fn from_file(path: impl Into<PathBuf>) -> Result<Self, ConfigError> {
         let path = path.into();
-        let s = std::fs::read_to_string(&path).map_err(|source| ConfigError::Io { path: path.clone(), source })?;
+        let s = std::fs::read_to_string(&path).map_err(|source| ConfigError::Io {
+            path: path.clone(),
+            source,
+        })?;
         Self::from_toml_str(&s)
     }
 
@@ -260,10 +281,26 @@ impl EnvConfig {
 
     /// Check every value.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        check("sim.dt", self.sim.dt.is_finite() && self.sim.dt > 0.0 && self.sim.dt <= 0.01, "must be in (0, 0.01] s")?;
-        check("decimation", (1..=100).contains(&self.decimation), "must be in 1..=100")?;
-        check("episode_s", self.episode_s.is_finite() && self.episode_s > 0.0, "must be positive")?;
-        check("command.resample_s", self.command.resample_s.is_finite() && self.command.resample_s > 0.0, "must be positive")?;
+        check(
+            "sim.dt",
+            self.sim.dt.is_finite() && self.sim.dt > 0.0 && self.sim.dt <= 0.01,
+            "must be in (0, 0.01] s",
+        )?;
+        check(
+            "decimation",
+            (1..=100).contains(&self.decimation),
+            "must be in 1..=100",
+        )?;
+        check(
+            "episode_s",
+            self.episode_s.is_finite() && self.episode_s > 0.0,
+            "must be positive",
+        )?;
+        check(
+            "command.resample_s",
+            self.command.resample_s.is_finite() && self.command.resample_s > 0.0,
+            "must be positive",
+        )?;
         check_range("command.vx", self.command.vx, -3.0, 3.0)?;
         check_range("command.vy", self.command.vy, -3.0, 3.0)?;
         check_range("command.yaw_rate", self.command.yaw_rate, -3.0, 3.0)?;
@@ -271,27 +308,75 @@ impl EnvConfig {
         check_range("cpg.g_c", self.cpg.g_c, 0.0, 0.2)?;
         check_range("cpg.g_p", self.cpg.g_p, 0.0, 0.05)?;
         check_range("cpg.init_r", self.cpg.init_r, 1.0, 2.0)?;
-        check_range("cpg.init_phi", self.cpg.init_phi, -std::f64::consts::PI, std::f64::consts::PI)?;
-        check("cpg.a", self.cpg.a.is_finite() && self.cpg.a > 0.0, "must be positive")?;
-        check("cpg.d_step", self.cpg.d_step.is_finite() && (0.0..=0.3).contains(&self.cpg.d_step), "must be in [0, 0.3] m")?;
+        check_range(
+            "cpg.init_phi",
+            self.cpg.init_phi,
+            -std::f64::consts::PI,
+            std::f64::consts::PI,
+        )?;
+        check(
+            "cpg.a",
+            self.cpg.a.is_finite() && self.cpg.a > 0.0,
+            "must be positive",
+        )?;
+        check(
+            "cpg.d_step",
+            self.cpg.d_step.is_finite() && (0.0..=0.3).contains(&self.cpg.d_step),
+            "must be in [0, 0.3] m",
+        )?;
         check(
             "cpg.min_h_minus_g_c",
             self.cpg.h[0] - self.cpg.g_c[0] >= self.cpg.min_h_minus_g_c - 1e-12,
             "the smallest h minus the smallest g_c is below the guard; no sample could satisfy it",
         )?;
-        check("gains", self.gains.kp >= 0.0 && self.gains.kd >= 0.0 && self.gains.torque_limit > 0.0, "kp, kd ≥ 0 and torque_limit > 0")?;
-        check("joint_pd_scale", self.joint_pd_scale.is_finite() && self.joint_pd_scale > 0.0, "must be positive")?;
+        check(
+            "gains",
+            self.gains.kp >= 0.0 && self.gains.kd >= 0.0 && self.gains.torque_limit > 0.0,
+            "kp, kd ≥ 0 and torque_limit > 0",
+        )?;
+        check(
+            "joint_pd_scale",
+            self.joint_pd_scale.is_finite() && self.joint_pd_scale > 0.0,
+            "must be positive",
+        )?;
         let r = &self.randomization;
         check_range("randomization.friction", r.friction, 0.0, 3.0)?;
         check_range("randomization.limb_mass_scale", r.limb_mass_scale, 0.1, 3.0)?;
-        check_range("randomization.added_base_mass", r.added_base_mass, 0.0, 50.0)?;
-        check("randomization.push_interval_s", r.push_interval_s.is_finite() && r.push_interval_s >= 0.0, "must be ≥ 0")?;
-        check("randomization.push_max", r.push_max.is_finite() && r.push_max >= 0.0, "must be ≥ 0")?;
-        check("eval_load_kg", self.eval_load_kg.is_finite() && (0.0..=100.0).contains(&self.eval_load_kg), "must be in [0, 100] kg")?;
-        check("friction", self.friction.is_finite() && self.friction > 0.0, "must be positive")?;
-        check("spawn_clearance", self.spawn_clearance.is_finite() && (0.0..=0.5).contains(&self.spawn_clearance), "must be in [0, 0.5] m")?;
+        check_range(
+            "randomization.added_base_mass",
+            r.added_base_mass,
+            0.0,
+            50.0,
+        )?;
+        check(
+            "randomization.push_interval_s",
+            r.push_interval_s.is_finite() && r.push_interval_s >= 0.0,
+            "must be ≥ 0",
+        )?;
+        check(
+            "randomization.push_max",
+            r.push_max.is_finite() && r.push_max >= 0.0,
+            "must be ≥ 0",
+        )?;
+        check(
+            "eval_load_kg",
+            self.eval_load_kg.is_finite() && (0.0..=100.0).contains(&self.eval_load_kg),
+            "must be in [0, 100] kg",
+        )?;
+        check(
+            "friction",
+            self.friction.is_finite() && self.friction > 0.0,
+            "must be positive",
+        )?;
+        check(
+            "spawn_clearance",
+            self.spawn_clearance.is_finite() && (0.0..=0.5).contains(&self.spawn_clearance),
+            "must be in [0, 0.5] m",
+        )?;
         if self.obs != ObsSpace::Full && self.action_space == ActionSpaceKind::JointPd {
-            tracing::warn!("Joint-PD with a non-full observation: the policy cannot see the joint state");
+            tracing::warn!(
+                "Joint-PD with a non-full observation: the policy cannot see the joint state"
+            );
         }
         Ok(())
     }

@@ -166,7 +166,13 @@ fn to_deploy_state(s: &SimState, tau: &[f64; NUM_JOINTS]) -> RobotState {
 
 impl EnvBatch {
     /// Build `n` environments with global indices `first_index..first_index + n`.
-    pub fn new(cfg: Arc<EnvConfig>, model: Arc<RobotModel>, n: usize, first_index: usize, seed: u64) -> Self {
+    pub fn new(
+        cfg: Arc<EnvConfig>,
+        model: Arc<RobotModel>,
+        n: usize,
+        first_index: usize,
+        seed: u64,
+    ) -> Self {
         let sim = Sim::new(model, cfg.sim.clone(), n);
         let mapping = match cfg.action_space {
             ActionSpaceKind::Cpg => ActionMapping::Cpg(CpgActionMap::PAPER),
@@ -177,7 +183,10 @@ impl EnvBatch {
         };
         let ctrl_cfg = ControllerConfig {
             a: cfg.cpg.a,
-            foot: FootParams { d_step: cfg.cpg.d_step, ..FootParams::DEFAULT },
+            foot: FootParams {
+                d_step: cfg.cpg.d_step,
+                ..FootParams::DEFAULT
+            },
             gains: cfg.gains,
             geom: LegGeometry::a1(),
             mapping,
@@ -185,7 +194,9 @@ impl EnvBatch {
         let envs = (0..n)
             .map(|i| EnvState {
                 ctrl: Controller::new(ctrl_cfg),
-                rng: ChaCha8Rng::seed_from_u64(seed ^ ((first_index + i) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+                rng: ChaCha8Rng::seed_from_u64(
+                    seed ^ ((first_index + i) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                ),
                 command: [0.0; 3],
                 step: 0,
                 params: EpisodeParams {
@@ -274,7 +285,11 @@ impl EnvBatch {
     fn sample_command(&mut self, i: usize) {
         let c = self.cfg.command;
         let e = &mut self.envs[i];
-        e.command = [uniform(&mut e.rng, c.vx), uniform(&mut e.rng, c.vy), uniform(&mut e.rng, c.yaw_rate)];
+        e.command = [
+            uniform(&mut e.rng, c.vx),
+            uniform(&mut e.rng, c.vy),
+            uniform(&mut e.rng, c.yaw_rate),
+        ];
     }
 
     /// Reset environment `i`: sample the episode parameters, place the robot at the pose
@@ -289,7 +304,12 @@ impl EnvBatch {
             g_c = (h - cfg.cpg.min_h_minus_g_c).max(cfg.cpg.g_c[0]).min(g_c);
         }
         let g_p = uniform(&mut e.rng, cfg.cpg.g_p);
-        let foot = FootParams { d_step: cfg.cpg.d_step, h, g_c, g_p };
+        let foot = FootParams {
+            d_step: cfg.cpg.d_step,
+            h,
+            g_c,
+            g_p,
+        };
         let rnd = cfg.randomization;
         let (friction, limb, added) = if rnd.enabled {
             (
@@ -332,7 +352,8 @@ impl EnvBatch {
             .map(|leg| kin.fk_trunk(leg, [q0[3 * leg], q0[3 * leg + 1], q0[3 * leg + 2]])[2])
             .fold(f64::INFINITY, f64::min);
         let z = -lowest + kin.geom.foot_radius + cfg.spawn_clearance;
-        self.sim.reset_robot(i, &BasePose::upright(z), &q0, &[0.0; NUM_JOINTS]);
+        self.sim
+            .reset_robot(i, &BasePose::upright(z), &q0, &[0.0; NUM_JOINTS]);
         self.sim.set_foot_friction(i, [friction; NUM_LEGS]);
         self.sim.set_limb_mass_scale(i, limb);
         self.sim.set_trunk_added_mass(i, e.params.added_base_mass);
@@ -387,7 +408,9 @@ impl EnvBatch {
         let d = self.obs_dim();
         debug_assert_eq!(actions.len(), n * NUM_ACTIONS);
         for (i, e) in self.envs.iter_mut().enumerate() {
-            let a: &[f32; NUM_ACTIONS] = actions[i * NUM_ACTIONS..(i + 1) * NUM_ACTIONS].try_into().expect("12 actions");
+            let a: &[f32; NUM_ACTIONS] = actions[i * NUM_ACTIONS..(i + 1) * NUM_ACTIONS]
+                .try_into()
+                .expect("12 actions");
             e.ctrl.apply_action(a);
         }
         // Pushes: a horizontal velocity change in a random direction.
@@ -435,7 +458,12 @@ impl EnvBatch {
                     e.air_time[l] += pdt;
                 }
             }
-            let collisions = s.thigh_contact.iter().chain(&s.calf_contact).filter(|c| **c).count();
+            let collisions = s
+                .thigh_contact
+                .iter()
+                .chain(&s.calf_contact)
+                .filter(|c| **c)
+                .count();
             let inp = RewardInput {
                 command: e.command,
                 lin_vel: e.state.base_lin_vel,
@@ -473,7 +501,10 @@ impl EnvBatch {
             out.reward[i] = r as f32;
             out.terminated[i] = terminated as u8;
             out.truncated[i] = truncated as u8;
-            for (o, t) in out.terms[i * MAX_TERMS..(i + 1) * MAX_TERMS].iter_mut().zip(&terms) {
+            for (o, t) in out.terms[i * MAX_TERMS..(i + 1) * MAX_TERMS]
+                .iter_mut()
+                .zip(&terms)
+            {
                 *o = *t as f32;
             }
             if terminated || truncated {

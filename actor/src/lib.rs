@@ -17,5 +17,7 @@ pub fn resolve_path(p: &std::path::Path) -> std::path::PathBuf {
     if p.is_absolute() || p.exists() {
         return p.to_path_buf();
     }
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(p)
 }

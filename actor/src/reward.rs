@@ -66,7 +66,10 @@ pub fn track_lin_vel_y(s: &RewardInput, sigma: f64) -> f64 {
 }
 /// Tracking of the planar velocity: f(‖v*_xy − v_xy‖) (legged_gym).
 pub fn track_lin_vel_xy(s: &RewardInput, sigma: f64) -> f64 {
-    kernel((s.command[0] - s.lin_vel[0]).powi(2) + (s.command[1] - s.lin_vel[1]).powi(2), sigma)
+    kernel(
+        (s.command[0] - s.lin_vel[0]).powi(2) + (s.command[1] - s.lin_vel[1]).powi(2),
+        sigma,
+    )
 }
 /// Tracking of the yaw rate: f(ωz* − ωz).
 pub fn track_ang_vel_z(s: &RewardInput, sigma: f64) -> f64 {
@@ -323,5 +326,117 @@ impl RewardConfig {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn input<'a>(
+        torque: &'a [f64; 12],
+        qd: &'a [f64; 12],
+        qd_prev: &'a [f64; 12],
+        q: &'a [f64; 12],
+        a: &'a [f32; 12],
+        a_prev: &'a [f32; 12],
+    ) -> RewardInput<'a> {
+        RewardInput {
+            command: [0.5, 0.1, 0.2],
+            lin_vel: [0.4, -0.1, 0.05],
+            ang_vel: [0.3, -0.2, 0.5],
+            projected_gravity: [0.1, 0.0, -0.99],
+            base_height: 0.27,
+            torque,
+            joint_vel: qd,
+            prev_joint_vel: qd_prev,
+            joint_pos: q,
+            action: a,
+            prev_action: a_prev,
+            collisions: 1,
+            first_contact: [true, false, true, false],
+            air_time: [0.6, 0.0, 0.3, 0.0],
+            dt: 0.01,
+        }
+    }
+
+    #[test]
+    fn paper_terms_match_hand_computation() {
+        let mut torque = [0.0; 12];
+        torque[1] = 10.0;
+        torque[4] = -5.0;
+        let mut qd = [0.0; 12];
+        qd[1] = 2.0;
+        qd[4] = 1.0;
+        let mut qd_prev = [0.0; 12];
+        qd_prev[1] = 1.0;
+        qd_prev[4] = 3.0;
+        let q = deploy::model::NOMINAL_JOINT_POS;
+        let (a, ap) = ([0.0f32; 12], [0.0f32; 12]);
+        let s = input(&torque, &qd, &qd_prev, &q, &a, &ap);
+        let mut t = [0.0; MAX_TERMS];
+        let total = RewardConfig::Paper(PaperReward::default()).compute(&s, &mut t);
+        // f(x) = exp(−x²/0.25): vx err 0.1 → e^{−0.04}; vy err 0.2 → e^{−0.16}; ωz err −0.3 → e^{−0.36}.
+        let want = [
+            0.75 * (-0.04f64).exp() * 0.01,
+            0.75 * (-0.16f64).exp() * 0.01,
+            0.5 * (-0.36f64).exp() * 0.01,
+            -2.0 * 0.0025 * 0.01,
+            -0.05 * (0.09 + 0.04) * 0.01,
+            // τ·Δq̇ = 10·(2−1) + (−5)·(1−3) = 20 → |20|.
+            -0.001 * 20.0 * 0.01,
+        ];
+        for k in 0..6 {
+            assert!(
+                (t[k] - want[k]).abs() < 1e-15,
+                "term {} {} vs {}",
+                PAPER_TERMS[k],
+                t[k],
+                want[k]
+            );
+        }
+        assert!((total - want.iter().sum::<f64>()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn special_terms_match_hand_computation() {
+        let torque = [2.0; 12];
+        let qd = [1.0; 12];
+        let qd_prev = [0.5; 12];
+        let mut q = deploy::model::NOMINAL_JOINT_POS;
+        q[2] = -2.69; // calf beyond the soft limit
+        let a = [0.5f32; 12];
+        let ap = [0.0f32; 12];
+        let s = input(&torque, &qd, &qd_prev, &q, &a, &ap);
+        let w = SpecialReward {
+            only_positive: false,
+            ..SpecialReward::default()
+        };
+        let mut t = [0.0; MAX_TERMS];
+        RewardConfig::Special(w).compute(&s, &mut t);
+        let dt = 0.01;
+        assert!((t[0] - (-(0.01 + 0.04) / 0.25f64).exp() * dt).abs() < 1e-15);
+        assert!((t[4] - (-2e-4 * 48.0 * dt)).abs() < 1e-15, "Σ τ² = 12·4");
+        assert!(
+            (t[5] - (-2.5e-7 * 12.0 * 2500.0 * dt)).abs() < 1e-15,
+            "q̈ = 0.5/0.01 = 50"
+        );
+        assert!(
+            (t[6] - ((0.6 - 0.5) + (0.3 - 0.5)) * dt).abs() < 1e-15,
+            "air time"
+        );
+        assert!((t[7] + dt).abs() < 1e-15, "one collision × −1");
+        assert!((t[8] - (-0.01 * 12.0 * 0.25 * dt)).abs() < 1e-12);
+        // Calf soft range: mid −1.8064, half 0.7083 → lower soft limit −2.5147; excess 0.1753.
+        let (lo, hi) = deploy::model::JOINT_LIMITS[2];
+        let soft_lo = 0.5 * (lo + hi) - 0.45 * (hi - lo);
+        assert!((t[9] - (-10.0 * (soft_lo + 2.69) * dt)).abs() < 1e-12);
+        // Clipping at zero.
+        let mut bad = s;
+        bad.collisions = 100;
+        assert_eq!(
+            RewardConfig::Special(SpecialReward::default()).compute(&bad, &mut t),
+            0.0
+        );
     }
 }

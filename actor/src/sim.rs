@@ -49,7 +49,8 @@ pub enum GroundShape {
 }
 
 /// Simulation settings (every number the world is built from).
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
     /// Physics time step (s).
     pub dt: f64,

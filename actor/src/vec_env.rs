@@ -60,9 +60,17 @@ pub struct VecEnv {
 
 impl VecEnv {
     /// Build `n` environments on `threads` threads (one world per thread).
-    pub fn new(cfg: EnvConfig, model: Arc<RobotModel>, n: usize, threads: usize, seed: u64) -> Result<Self, VecEnvError> {
+    pub fn new(
+        cfg: EnvConfig,
+        model: Arc<RobotModel>,
+        n: usize,
+        threads: usize,
+        seed: u64,
+    ) -> Result<Self, VecEnvError> {
         if n == 0 || threads == 0 || threads > n {
-            return Err(VecEnvError::Size(format!("n = {n}, threads = {threads}: need 1 ≤ threads ≤ n")));
+            return Err(VecEnvError::Size(format!(
+                "n = {n}, threads = {threads}: need 1 ≤ threads ≤ n"
+            )));
         }
         let cfg = Arc::new(cfg);
         let pool = rayon::ThreadPoolBuilder::new()
@@ -97,7 +105,12 @@ impl VecEnv {
     }
 
     /// Load the robot from the config's URDF and build the VecEnv.
-    pub fn from_config(cfg: EnvConfig, n: usize, threads: usize, seed: u64) -> Result<Self, VecEnvError> {
+    pub fn from_config(
+        cfg: EnvConfig,
+        n: usize,
+        threads: usize,
+        seed: u64,
+    ) -> Result<Self, VecEnvError> {
         let model = Arc::new(RobotModel::from_urdf_file(crate::resolve_path(&cfg.urdf))?);
         Self::new(cfg, model, n, threads, seed)
     }
@@ -142,12 +155,23 @@ impl VecEnv {
 
     /// Step all environments with `actions` (N × 12).
     pub fn step(&mut self, actions: &[f32]) {
-        assert_eq!(actions.len(), self.n * NUM_ACTIONS, "actions must be N × 12");
+        assert_eq!(
+            actions.len(),
+            self.n * NUM_ACTIONS,
+            "actions must be N × 12"
+        );
         let d = self.obs_dim;
         // Split every buffer into per-batch slices.
         let mut jobs = Vec::with_capacity(self.batches.len());
         {
-            let StepBuffers { obs, reward, terminated, truncated, final_obs, terms } = &mut self.buf;
+            let StepBuffers {
+                obs,
+                reward,
+                terminated,
+                truncated,
+                final_obs,
+                terms,
+            } = &mut self.buf;
             let (mut o, mut r, mut te, mut tr, mut fo, mut tm, mut a) = (
                 &mut obs[..],
                 &mut reward[..],
@@ -169,7 +193,14 @@ impl VecEnv {
                 jobs.push((
                     b,
                     a1,
-                    StepOut { obs: o1, reward: r1, terminated: te1, truncated: tr1, final_obs: fo1, terms: tm1 },
+                    StepOut {
+                        obs: o1,
+                        reward: r1,
+                        terminated: te1,
+                        truncated: tr1,
+                        final_obs: fo1,
+                        terms: tm1,
+                    },
                     Vec::new(),
                 ));
                 (o, r, te, tr, fo, tm, a) = (o2, r2, te2, tr2, fo2, tm2, a2);

@@ -1,0 +1,288 @@
+//! Environment behaviour: terminations, time-outs, command resampling, randomization
+//! read back from the world, determinism, config validation.
+
+use actor::config::{ActionSpaceKind, CommandConfig, EnvConfig};
+use actor::env::EnvBatch;
+use actor::robot::RobotModel;
+use actor::sim::BasePose;
+use actor::vec_env::VecEnv;
+use deploy::action::CpgActionMap;
+use deploy::cpg::CpgSetpoints;
+use deploy::obs::ObsSpace;
+use rand::{Rng, SeedableRng};
+use std::sync::Arc;
+
+fn model() -> Arc<RobotModel> {
+    Arc::new(RobotModel::a1().unwrap())
+}
+
+fn stand_action(n: usize) -> Vec<f32> {
+    let u = CpgActionMap::PAPER.unmap(&CpgSetpoints::STAND);
+    (0..n).flat_map(|_| u).collect()
+}
+
+/// A robot that really stands: the Joint-PD action space at the nominal pose (with the
+/// CPG and ω = 0, the legs frozen in swing stay lifted and the robot tips over).
+fn standing_config() -> EnvConfig {
+    EnvConfig {
+        action_space: ActionSpaceKind::JointPd,
+        ..EnvConfig::default()
+    }
+}
+
+fn bufs(n: usize, d: usize) -> (Vec<f32>, Vec<f32>, Vec<u8>, Vec<u8>, Vec<f32>, Vec<f32>) {
+    (
+        vec![0.0; n * d],
+        vec![0.0; n],
+        vec![0; n],
+        vec![0; n],
+        vec![0.0; n * d],
+        vec![0.0; n * 12],
+    )
+}
+
+macro_rules! step {
+    ($b:expr, $a:expr, $bufs:expr, $eps:expr) => {{
+        let (o, r, te, tr, fo, tm) = &mut $bufs;
+        $b.step(
+            $a,
+            actor::env::StepOut {
+                obs: o,
+                reward: r,
+                terminated: te,
+                truncated: tr,
+                final_obs: fo,
+                terms: tm,
+            },
+            $eps,
+        );
+    }};
+}
+
+#[test]
+fn standing_times_out_at_exactly_twenty_seconds() {
+    let cfg = EnvConfig {
+        episode_s: 20.0,
+        ..standing_config()
+    };
+    let mut b = EnvBatch::new(Arc::new(cfg), model(), 2, 0, 1);
+    let d = b.obs_dim();
+    let mut bf = bufs(2, d);
+    let a = vec![0.0f32; 24];
+    let mut eps = Vec::new();
+    for k in 1..=2000u64 {
+        step!(b, &a, bf, &mut eps);
+        let (_, r, te, tr, _, _) = &bf;
+        assert_eq!(te, &vec![0, 0], "standing robot terminated at step {k}");
+        if k < 2000 {
+            assert_eq!(tr, &vec![0, 0], "early time-out at step {k}");
+            assert!(r.iter().all(|v| v.is_finite()));
+        } else {
+            assert_eq!(tr, &vec![1, 1], "time-out must fire at step 2000 = 20 s");
+        }
+    }
+    assert_eq!(eps.len(), 2);
+    assert!(eps.iter().all(|e| e.len == 2000 && !e.terminated));
+    // After the auto-reset the episode counter starts again.
+    assert!(b.envs.iter().all(|e| e.step == 0));
+}
+
+#[test]
+fn forced_fall_terminates() {
+    let mut b = EnvBatch::new(Arc::new(EnvConfig::default()), model(), 1, 0, 2);
+    // Upside down, just above the ground.
+    let flipped = BasePose {
+        pos: [0.0, 0.0, 0.2],
+        quat: [0.0, 1.0, 0.0, 0.0],
+    };
+    b.sim
+        .reset_robot(0, &flipped, &deploy::model::NOMINAL_JOINT_POS, &[0.0; 12]);
+    let d = b.obs_dim();
+    let mut bf = bufs(1, d);
+    let a = stand_action(1);
+    let mut eps = Vec::new();
+    let mut fired = None;
+    for k in 1..=100 {
+        step!(b, &a, bf, &mut eps);
+        if bf.2[0] == 1 {
+            fired = Some(k);
+            break;
+        }
+    }
+    let k = fired.expect("a robot on its back must terminate");
+    assert!(k < 50, "termination too late: step {k}");
+    assert!(eps[0].terminated);
+    assert_eq!(bf.3[0], 0, "a termination is not a time-out");
+}
+
+#[test]
+fn commands_change_only_at_five_second_boundaries() {
+    let cfg = EnvConfig {
+        command: CommandConfig::OMNI,
+        ..standing_config()
+    };
+    let mut b = EnvBatch::new(Arc::new(cfg), model(), 2, 0, 3);
+    let d = b.obs_dim();
+    let mut bf = bufs(2, d);
+    let a = vec![0.0f32; 24];
+    let mut eps = Vec::new();
+    let mut prev: Vec<[f64; 3]> = b.envs.iter().map(|e| e.command).collect();
+    let mut changes = 0;
+    for k in 1..=1200u64 {
+        step!(b, &a, bf, &mut eps);
+        assert_eq!(
+            bf.2,
+            vec![0, 0],
+            "standing robots must not terminate (step {k})"
+        );
+        for (i, e) in b.envs.iter().enumerate() {
+            if e.command != prev[i] {
+                assert_eq!(
+                    k % 500,
+                    0,
+                    "command changed at step {k}, not on a 5 s boundary"
+                );
+                changes += 1;
+                for (v, lo_hi) in e.command.iter().zip([[-1.0, 1.0]; 3]) {
+                    assert!((lo_hi[0]..=lo_hi[1]).contains(v));
+                }
+            }
+            prev[i] = e.command;
+        }
+    }
+    assert_eq!(changes, 4, "two resamples per env in 12 s");
+}
+
+#[test]
+fn randomization_is_applied_within_range() {
+    let mut cfg = EnvConfig::default();
+    cfg.randomization.enabled = true;
+    let m = model();
+    let root = m.root;
+    // rapier applies mass changes at the next step: step once before reading back.
+    let nominal: Vec<f64> = {
+        let mut b = EnvBatch::new(Arc::new(EnvConfig::default()), m.clone(), 1, 0, 0);
+        let mut bf = bufs(1, b.obs_dim());
+        step!(b, &stand_action(1), bf, &mut Vec::new());
+        b.sim.body_masses(0)
+    };
+    let mut b = EnvBatch::new(Arc::new(cfg), m, 16, 0, 4);
+    let mut bf = bufs(16, b.obs_dim());
+    step!(b, &stand_action(16), bf, &mut Vec::new());
+    let mut frictions = Vec::new();
+    for i in 0..16 {
+        let p = b.envs[i].params;
+        let mu = b.sim.foot_friction(i);
+        assert!(
+            mu.iter().all(|v| (v - p.friction).abs() < 1e-6),
+            "friction read back"
+        );
+        assert!((0.3..=1.0).contains(&p.friction));
+        frictions.push(p.friction);
+        assert!((0.8..=1.2).contains(&p.limb_mass_scale));
+        assert!((0.0..=5.0).contains(&p.added_base_mass));
+        let masses = b.sim.body_masses(i);
+        // The root body is the trunk: nominal + added; the limbs scale.
+        assert!(
+            (masses[root] - nominal[root] - p.added_base_mass).abs() < 1e-3,
+            "trunk {} vs {} + {}",
+            masses[root],
+            nominal[root],
+            p.added_base_mass
+        );
+        for (k, (m, m0)) in masses.iter().zip(&nominal).enumerate() {
+            if k != root && *m0 > 0.0 {
+                assert!(
+                    (m / m0 - p.limb_mass_scale).abs() < 1e-3,
+                    "body {k}: {m} vs {m0}"
+                );
+            }
+        }
+        let f = p.foot;
+        assert!(
+            (0.22..=0.32).contains(&f.h)
+                && (0.07..=0.12).contains(&f.g_c)
+                && (0.0..=0.02).contains(&f.g_p)
+        );
+        assert!(f.h - f.g_c >= 0.07 - 1e-9);
+    }
+    frictions.sort_by(f64::total_cmp);
+    assert!(
+        frictions[15] - frictions[0] > 0.1,
+        "friction must actually vary"
+    );
+}
+
+fn rollout(seed: u64, threads: usize) -> Vec<f32> {
+    let cfg = EnvConfig {
+        obs: ObsSpace::Full,
+        ..EnvConfig::default()
+    };
+    let mut v = VecEnv::new(cfg, model(), 4, threads, seed).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+    let mut trace = Vec::new();
+    for _ in 0..60 {
+        let a: Vec<f32> = (0..48).map(|_| rng.random_range(-1.0..1.0)).collect();
+        v.step(&a);
+        trace.extend_from_slice(&v.buf.obs);
+        trace.extend_from_slice(&v.buf.reward);
+    }
+    trace
+}
+
+#[test]
+fn same_seed_is_bit_identical_and_seeds_differ() {
+    let a = rollout(11, 2);
+    let b = rollout(11, 2);
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+        "same seed must be bit-identical"
+    );
+    let c = rollout(12, 2);
+    assert!(
+        a.iter().zip(&c).any(|(x, y)| x.to_bits() != y.to_bits()),
+        "different seeds must differ"
+    );
+}
+
+#[test]
+fn joint_pd_env_steps() {
+    let cfg = EnvConfig {
+        action_space: ActionSpaceKind::JointPd,
+        ..EnvConfig::default()
+    };
+    let mut v = VecEnv::new(cfg, model(), 2, 1, 5).unwrap();
+    assert_eq!(v.obs_dim(), 80 - 28, "full minus the 7 CPG terms");
+    for _ in 0..50 {
+        v.step(&[0.0; 24]);
+    }
+    assert_eq!(v.buf.terminated, vec![0, 0], "nominal pose holds");
+    assert!(v.buf.obs.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn config_refuses_unknown_keys_and_bad_ranges() {
+    assert!(EnvConfig::from_toml_str("episode_s = 20.0\n").is_ok());
+    let e = EnvConfig::from_toml_str("episod_s = 20.0\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("episod_s"), "{e}");
+    let e = EnvConfig::from_toml_str("[cpg]\nh = [0.3, 0.2]\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cpg.h"), "{e}");
+    let e = EnvConfig::from_toml_str("[sim]\ndt = -1.0\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("sim.dt"), "{e}");
+    let e = EnvConfig::from_toml_str("[sim]\nbogus = 1\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bogus"), "{e}");
+    let e = EnvConfig::from_toml_str("[reward]\nkind = \"paper\"\nwork = 0.002\nfoo = 1\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("foo"), "{e}");
+    let c = EnvConfig::from_toml_str("[reward]\nkind = \"special\"\n").unwrap();
+    assert!(matches!(c.reward, actor::reward::RewardConfig::Special(_)));
+}
