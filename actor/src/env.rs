@@ -128,6 +128,49 @@ pub struct StepOut<'a> {
     pub terms: &'a mut [f32],
 }
 
+/// Owned output buffers for `n` environments (flat, row-major).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepBuffers {
+    /// Observations, n × obs_dim.
+    pub obs: Vec<f32>,
+    /// Rewards, n.
+    pub reward: Vec<f32>,
+    /// Termination flags, n.
+    pub terminated: Vec<u8>,
+    /// Time-out flags, n.
+    pub truncated: Vec<u8>,
+    /// Observation before reset, valid where an episode ended, n × obs_dim.
+    pub final_obs: Vec<f32>,
+    /// Weighted reward terms, n × MAX_TERMS.
+    pub terms: Vec<f32>,
+}
+
+impl StepBuffers {
+    /// Zeroed buffers for `n` environments with observations of `obs_dim`.
+    pub fn new(n: usize, obs_dim: usize) -> Self {
+        Self {
+            obs: vec![0.0; n * obs_dim],
+            reward: vec![0.0; n],
+            terminated: vec![0; n],
+            truncated: vec![0; n],
+            final_obs: vec![0.0; n * obs_dim],
+            terms: vec![0.0; n * MAX_TERMS],
+        }
+    }
+
+    /// Borrow all buffers as a [`StepOut`].
+    pub fn out(&mut self) -> StepOut<'_> {
+        StepOut {
+            obs: &mut self.obs,
+            reward: &mut self.reward,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_obs: &mut self.final_obs,
+            terms: &mut self.terms,
+        }
+    }
+}
+
 /// N environments in one rapier world.
 pub struct EnvBatch {
     /// The world.

@@ -7,6 +7,7 @@
 //! does not matter because batches never share state.
 
 use crate::config::EnvConfig;
+pub use crate::env::StepBuffers;
 use crate::env::{EnvBatch, EpisodeInfo, StepOut};
 use crate::reward::MAX_TERMS;
 use crate::robot::RobotModel;
@@ -27,23 +28,6 @@ pub enum VecEnvError {
     /// The robot model could not be loaded.
     #[error(transparent)]
     Robot(#[from] crate::robot::RobotError),
-}
-
-/// Flat buffers of the last step.
-#[derive(Debug, Clone, Default)]
-pub struct StepBuffers {
-    /// Observations, N × obs_dim.
-    pub obs: Vec<f32>,
-    /// Rewards, N.
-    pub reward: Vec<f32>,
-    /// Termination flags, N.
-    pub terminated: Vec<u8>,
-    /// Time-out flags, N.
-    pub truncated: Vec<u8>,
-    /// Observation before reset, valid where an episode ended, N × obs_dim.
-    pub final_obs: Vec<f32>,
-    /// Weighted reward terms, N × MAX_TERMS.
-    pub terms: Vec<f32>,
 }
 
 /// N environments across T threads.
@@ -90,14 +74,7 @@ impl VecEnv {
             pool,
             n,
             obs_dim,
-            buf: StepBuffers {
-                obs: vec![0.0; n * obs_dim],
-                reward: vec![0.0; n],
-                terminated: vec![0; n],
-                truncated: vec![0; n],
-                final_obs: vec![0.0; n * obs_dim],
-                terms: vec![0.0; n * MAX_TERMS],
-            },
+            buf: StepBuffers::new(n, obs_dim),
             episodes: Vec::new(),
         };
         v.observe();

@@ -2,7 +2,7 @@
 //! read back from the world, determinism, config validation.
 
 use actor::config::{ActionSpaceKind, CommandConfig, EnvConfig};
-use actor::env::EnvBatch;
+use actor::env::{EnvBatch, StepBuffers};
 use actor::robot::RobotModel;
 use actor::sim::BasePose;
 use actor::vec_env::VecEnv;
@@ -30,32 +30,13 @@ fn standing_config() -> EnvConfig {
     }
 }
 
-fn bufs(n: usize, d: usize) -> (Vec<f32>, Vec<f32>, Vec<u8>, Vec<u8>, Vec<f32>, Vec<f32>) {
-    (
-        vec![0.0; n * d],
-        vec![0.0; n],
-        vec![0; n],
-        vec![0; n],
-        vec![0.0; n * d],
-        vec![0.0; n * 12],
-    )
+fn bufs(n: usize, d: usize) -> StepBuffers {
+    StepBuffers::new(n, d)
 }
 
 macro_rules! step {
     ($b:expr, $a:expr, $bufs:expr, $eps:expr) => {{
-        let (o, r, te, tr, fo, tm) = &mut $bufs;
-        $b.step(
-            $a,
-            actor::env::StepOut {
-                obs: o,
-                reward: r,
-                terminated: te,
-                truncated: tr,
-                final_obs: fo,
-                terms: tm,
-            },
-            $eps,
-        );
+        $b.step($a, $bufs.out(), $eps);
     }};
 }
 
@@ -72,7 +53,7 @@ fn standing_times_out_at_exactly_twenty_seconds() {
     let mut eps = Vec::new();
     for k in 1..=2000u64 {
         step!(b, &a, bf, &mut eps);
-        let (_, r, te, tr, _, _) = &bf;
+        let (r, te, tr) = (&bf.reward, &bf.terminated, &bf.truncated);
         assert_eq!(te, &vec![0, 0], "standing robot terminated at step {k}");
         if k < 2000 {
             assert_eq!(tr, &vec![0, 0], "early time-out at step {k}");
@@ -104,7 +85,7 @@ fn forced_fall_terminates() {
     let mut fired = None;
     for k in 1..=100 {
         step!(b, &a, bf, &mut eps);
-        if bf.2[0] == 1 {
+        if bf.terminated[0] == 1 {
             fired = Some(k);
             break;
         }
@@ -112,7 +93,7 @@ fn forced_fall_terminates() {
     let k = fired.expect("a robot on its back must terminate");
     assert!(k < 50, "termination too late: step {k}");
     assert!(eps[0].terminated);
-    assert_eq!(bf.3[0], 0, "a termination is not a time-out");
+    assert_eq!(bf.truncated[0], 0, "a termination is not a time-out");
 }
 
 #[test]
@@ -131,7 +112,7 @@ fn commands_change_only_at_five_second_boundaries() {
     for k in 1..=1200u64 {
         step!(b, &a, bf, &mut eps);
         assert_eq!(
-            bf.2,
+            bf.terminated,
             vec![0, 0],
             "standing robots must not terminate (step {k})"
         );
