@@ -9,6 +9,7 @@
 //! - [`pd`]: joint PD with torque limit;
 //! - [`action`]: network output → CPG setpoints (or Joint-PD targets);
 //! - [`obs`]: the named observation terms and the full / medium / minimal layouts;
+//! - [`policy`]: the self-describing policy file and its allocation-free inference;
 //! - [`controller`]: the 1 kHz tick that chains CPG → foot → IK → PD;
 //! - [`state`]: the [`state::RobotState`] both the simulator and the robot fill;
 //! - [`model`]: the A1 numbers shared by all of the above (joint order, limits, geometry).
@@ -24,6 +25,7 @@ pub mod kinematics;
 pub mod model;
 pub mod obs;
 pub mod pd;
+pub mod policy;
 pub mod state;
 
 pub use model::{JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEGS};

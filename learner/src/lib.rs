@@ -1,1 +1,22 @@
-//! learner crate.
+//! cpgrl's learner: PPO in candle, following rsl_rl's layout.
+//!
+//! - [`model`]: actor and critic MLPs, Gaussian policy with a learned std, export to a
+//!   `deploy::policy::PolicyFile` (rsl_rl `modules/actor_critic.py`);
+//! - [`storage`]: T × N rollout buffers, GAE with time-out bootstrapping, minibatches
+//!   (rsl_rl `storage/rollout_storage.py`);
+//! - [`ppo`]: the update — clipped surrogate and value loss, entropy, KL-adaptive
+//!   learning rate, gradient clipping (rsl_rl `algorithms/ppo.py`);
+//! - [`optim`]: Adam with savable state and the global grad-norm clip;
+//! - [`normalizer`]: running observation normalization;
+//! - [`checkpoint`]: atomic, bit-exact save and resume of the whole learner;
+//! - [`ops`]: fused candle kernels for the hot path (ELU and its backward);
+//! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
+
+pub mod checkpoint;
+pub mod model;
+pub mod normalizer;
+pub mod ops;
+pub mod optim;
+pub mod ppo;
+pub mod storage;
+pub mod toy;

@@ -1,0 +1,226 @@
+//! Actor and critic networks (rsl_rl `modules/actor_critic.py`) in candle.
+//!
+//! - actor: obs → hidden (ELU) … → action mean, hidden sizes default [512, 256, 128];
+//! - critic: obs → hidden (ELU) … → value, same default;
+//! - Gaussian policy with a learned, state-independent std stored directly (not its log),
+//!   initialised to `init_noise_std` = 1.0, as rsl_rl.
+//!
+//! Weights are `[out, in]` as in PyTorch and in the policy file, initialised as
+//! PyTorch's `nn.Linear` default (weight and bias ~ U(±1/√in)) from a seeded ChaCha RNG,
+//! so the same seed gives the same network. Variables are kept in a fixed order
+//! ([`ActorCritic::named_vars`]) so every reduction over them (grad norm, Adam) is
+//! deterministic. The parameter dtype is chosen by the caller (f32 for training, f64
+//! for gradient checks); the device is passed in.
+
+use crate::ops::elu;
+use candle_core::{DType, Device, Result, Tensor, Var};
+use deploy::policy::{PolicyFile, PolicyMeta};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// ln √(2π).
+const LN_SQRT_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// Network sizes and initial exploration noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Actor hidden sizes.
+    pub actor_hidden_dims: Vec<usize>,
+    /// Critic hidden sizes.
+    pub critic_hidden_dims: Vec<usize>,
+    /// Initial action std.
+    pub init_noise_std: f64,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            actor_hidden_dims: vec![512, 256, 128],
+            critic_hidden_dims: vec![512, 256, 128],
+            init_noise_std: 1.0,
+        }
+    }
+}
+
+/// One affine layer, `y = x Wᵀ + b`.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    /// Weight `[out, in]`.
+    pub weight: Var,
+    /// Bias `[out]`.
+    pub bias: Var,
+}
+
+impl Linear {
+    fn new(
+        n_in: usize,
+        n_out: usize,
+        rng: &mut ChaCha8Rng,
+        dtype: DType,
+        dev: &Device,
+    ) -> Result<Self> {
+        let k = 1.0 / (n_in as f64).sqrt();
+        let w: Vec<f64> = (0..n_in * n_out).map(|_| rng.random_range(-k..k)).collect();
+        let b: Vec<f64> = (0..n_out).map(|_| rng.random_range(-k..k)).collect();
+        let weight = Tensor::from_vec(w, (n_out, n_in), dev)?.to_dtype(dtype)?;
+        let bias = Tensor::from_vec(b, n_out, dev)?.to_dtype(dtype)?;
+        Ok(Self {
+            weight: Var::from_tensor(&weight)?,
+            bias: Var::from_tensor(&bias)?,
+        })
+    }
+
+    /// `x [B, in] → [B, out]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        x.matmul(&self.weight.t()?)?.broadcast_add(&self.bias)
+    }
+}
+
+/// An MLP with ELU after every layer but the last.
+#[derive(Debug, Clone)]
+pub struct Network {
+    /// The layers, input first.
+    pub layers: Vec<Linear>,
+}
+
+impl Network {
+    /// Layers `sizes[0] → sizes[1] → …`.
+    pub fn new(sizes: &[usize], rng: &mut ChaCha8Rng, dtype: DType, dev: &Device) -> Result<Self> {
+        let layers = sizes
+            .windows(2)
+            .map(|w| Linear::new(w[0], w[1], rng, dtype, dev))
+            .collect::<Result<_>>()?;
+        Ok(Self { layers })
+    }
+
+    /// Forward pass.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let last = self.layers.len() - 1;
+        let mut h = x.clone();
+        for (i, l) in self.layers.iter().enumerate() {
+            h = l.forward(&h)?;
+            if i < last {
+                h = elu(&h)?;
+            }
+        }
+        Ok(h)
+    }
+}
+
+/// Actor, critic and the action std.
+#[derive(Debug, Clone)]
+pub struct ActorCritic {
+    /// Policy network: obs → action mean.
+    pub actor: Network,
+    /// Value network: obs → V.
+    pub critic: Network,
+    /// State-independent action std `[num_actions]`, stored directly.
+    pub std: Var,
+    /// Observation dimension.
+    pub num_obs: usize,
+    /// Action dimension.
+    pub num_actions: usize,
+}
+
+impl ActorCritic {
+    /// Build and initialise from `rng` (actor first, then critic).
+    pub fn new(
+        num_obs: usize,
+        num_actions: usize,
+        cfg: &ModelConfig,
+        rng: &mut ChaCha8Rng,
+        dtype: DType,
+        dev: &Device,
+    ) -> Result<Self> {
+        let sizes = |hidden: &[usize], out: usize| {
+            let mut s = vec![num_obs];
+            s.extend_from_slice(hidden);
+            s.push(out);
+            s
+        };
+        let actor = Network::new(&sizes(&cfg.actor_hidden_dims, num_actions), rng, dtype, dev)?;
+        let critic = Network::new(&sizes(&cfg.critic_hidden_dims, 1), rng, dtype, dev)?;
+        let std =
+            Var::from_tensor(&(Tensor::ones(num_actions, dtype, dev)? * cfg.init_noise_std)?)?;
+        Ok(Self {
+            actor,
+            critic,
+            std,
+            num_obs,
+            num_actions,
+        })
+    }
+
+    /// Every trainable variable with its name, in a fixed order: `actor.{i}.weight`,
+    /// `actor.{i}.bias`, …, `critic.{i}.weight`, `critic.{i}.bias`, …, `std`.
+    pub fn named_vars(&self) -> Vec<(String, Var)> {
+        let mut v = Vec::new();
+        for (prefix, net) in [("actor", &self.actor), ("critic", &self.critic)] {
+            for (i, l) in net.layers.iter().enumerate() {
+                v.push((format!("{prefix}.{i}.weight"), l.weight.clone()));
+                v.push((format!("{prefix}.{i}.bias"), l.bias.clone()));
+            }
+        }
+        v.push(("std".to_string(), self.std.clone()));
+        v
+    }
+
+    /// Action mean `[B, A]` of normalized observations `[B, obs]`.
+    pub fn action_mean(&self, obs: &Tensor) -> Result<Tensor> {
+        self.actor.forward(obs)
+    }
+
+    /// Value `[B]` of normalized observations.
+    pub fn evaluate(&self, obs: &Tensor) -> Result<Tensor> {
+        self.critic.forward(obs)?.squeeze(1)
+    }
+
+    /// Σ_a log N(actions | mean, std) `[B]`.
+    pub fn log_prob(&self, mean: &Tensor, actions: &Tensor) -> Result<Tensor> {
+        let std = self.std.as_tensor();
+        let z = (actions - mean)?.broadcast_div(std)?;
+        let log_norm = (std.log()?.sum_all()? + LN_SQRT_2PI * self.num_actions as f64)?;
+        (z.sqr()?.sum(1)? * -0.5)?.broadcast_sub(&log_norm)
+    }
+
+    /// Entropy of the Gaussian, Σ_a (½ + ln √(2π) + ln σ_a): a scalar, the same for
+    /// every sample (state-independent std).
+    pub fn entropy(&self) -> Result<Tensor> {
+        self.std.log()?.sum_all()? + (0.5 + LN_SQRT_2PI) * self.num_actions as f64
+    }
+
+    /// The actor as a policy file: the caller supplies the metadata (everything but
+    /// the tensors; the sha is computed when the file is written) and the normalizer
+    /// (`mean`, `std`; identity when normalization is off).
+    pub fn export_policy(
+        &self,
+        meta: PolicyMeta,
+        obs_mean: Vec<f32>,
+        obs_std: Vec<f32>,
+    ) -> Result<PolicyFile> {
+        let layers = self
+            .actor
+            .layers
+            .iter()
+            .map(|l| Ok((to_f32_vec(&l.weight)?, to_f32_vec(&l.bias)?)))
+            .collect::<Result<_>>()?;
+        Ok(PolicyFile {
+            meta,
+            layers,
+            obs_mean,
+            obs_std,
+        })
+    }
+
+    /// Current action std as f32.
+    pub fn std_vec(&self) -> Result<Vec<f32>> {
+        to_f32_vec(&self.std)
+    }
+}
+
+/// Flatten any tensor to a host `Vec<f32>`.
+pub fn to_f32_vec(t: &Tensor) -> Result<Vec<f32>> {
+    t.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()
+}

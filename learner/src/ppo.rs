@@ -1,0 +1,550 @@
+//! The PPO update (rsl_rl `algorithms/ppo.py`), with the paper's and rsl_rl's numbers.
+//!
+//! Per update: one shuffled permutation into 4 minibatches, 5 epochs over them. Per
+//! minibatch, with `r = exp(log π(a|s) − log π_old(a|s))`:
+//! - surrogate `max(−A·r, −A·clip(r, 1±0.2))`, mean;
+//! - value loss `max((V − R)², (V_old + clip(V − V_old, ±0.2) − R)²)`, mean, coef 1.0;
+//! - entropy bonus coef 0.01;
+//! - adaptive learning rate on `KL(π_old ‖ π)` of this minibatch before the step
+//!   (desired 0.01): KL > 0.02 → lr / 1.5 (floor 1e-5); 0 < KL < 0.005 → lr · 1.5 (cap
+//!   1e-2);
+//! - global gradient-norm clip 1.0, then Adam.
+//!
+//! Actor and critic share one graph: one loss, one backward pass. Optional running
+//! observation normalization ([`crate::normalizer`]) is frozen during the update and
+//! updated from the batch afterwards. Everything random comes from one seeded ChaCha
+//! RNG, so the same seed gives bit-identical results.
+
+use crate::model::{to_f32_vec, ActorCritic, ModelConfig};
+use crate::normalizer::{normalize_in_place, Normalizer};
+use crate::optim::Adam;
+use crate::storage::{Minibatch, RolloutStorage, StorageError};
+use candle_core::{DType, Device, Tensor};
+use deploy::policy::{PolicyFile, PolicyMeta};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+use thiserror::Error;
+
+/// PPO errors.
+#[derive(Debug, Error)]
+pub enum PpoError {
+    /// A tensor operation failed.
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// Storage misuse.
+    #[error("storage: {0}")]
+    Storage(#[from] StorageError),
+    /// An input has the wrong length.
+    #[error("input `{what}` has length {got}, expected a multiple of {dim}")]
+    Shape {
+        /// Which input.
+        what: &'static str,
+        /// Given length.
+        got: usize,
+        /// Row width.
+        dim: usize,
+    },
+}
+
+/// Learning-rate schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    /// Adapt on the KL (rsl_rl "adaptive").
+    Adaptive,
+    /// Keep the learning rate.
+    Fixed,
+}
+
+/// Every PPO number (defaults: the paper and rsl_rl / legged_gym).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Networks.
+    pub model: ModelConfig,
+    /// Epochs per update (5).
+    pub num_learning_epochs: usize,
+    /// Minibatches per epoch (4).
+    pub num_mini_batches: usize,
+    /// Ratio clip ε (0.2).
+    pub clip_param: f64,
+    /// Discount γ (0.99).
+    pub gamma: f64,
+    /// GAE λ (0.95).
+    pub lam: f64,
+    /// Value-loss coefficient (1.0).
+    pub value_loss_coef: f64,
+    /// Entropy coefficient (0.01).
+    pub entropy_coef: f64,
+    /// Initial Adam learning rate (1e-3).
+    pub learning_rate: f64,
+    /// Global gradient-norm clip (1.0).
+    pub max_grad_norm: f64,
+    /// Clip the value loss (true).
+    pub use_clipped_value_loss: bool,
+    /// Learning-rate schedule (adaptive).
+    pub schedule: Schedule,
+    /// Desired KL (0.01).
+    pub desired_kl: f64,
+    /// Learning-rate floor (1e-5).
+    pub lr_min: f64,
+    /// Learning-rate cap (1e-2).
+    pub lr_max: f64,
+    /// Learning-rate factor (1.5).
+    pub lr_factor: f64,
+    /// Adam β₁ (0.9).
+    pub adam_beta1: f64,
+    /// Adam β₂ (0.999).
+    pub adam_beta2: f64,
+    /// Adam ε (1e-8).
+    pub adam_eps: f64,
+    /// Running observation normalization (off, as legged_gym's rsl_rl).
+    pub obs_normalization: bool,
+    /// Added to the normalizer's √var (1e-2, rsl_rl).
+    pub normalizer_eps: f64,
+    /// Clip after normalization (100, the policy file's `obs_clip`).
+    pub obs_clip: f32,
+    /// Seed of the network initialisation, sampling and shuffling.
+    pub seed: u64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelConfig::default(),
+            num_learning_epochs: 5,
+            num_mini_batches: 4,
+            clip_param: 0.2,
+            gamma: 0.99,
+            lam: 0.95,
+            value_loss_coef: 1.0,
+            entropy_coef: 0.01,
+            learning_rate: 1e-3,
+            max_grad_norm: 1.0,
+            use_clipped_value_loss: true,
+            schedule: Schedule::Adaptive,
+            desired_kl: 0.01,
+            lr_min: 1e-5,
+            lr_max: 1e-2,
+            lr_factor: 1.5,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            adam_eps: 1e-8,
+            obs_normalization: false,
+            normalizer_eps: 1e-2,
+            obs_clip: 100.0,
+            seed: 0,
+        }
+    }
+}
+
+/// rsl_rl's adaptive rule: KL > 2·desired → lr / factor (floor `lr_min`);
+/// 0 < KL < desired / 2 → lr · factor (cap `lr_max`); otherwise unchanged.
+pub fn adapt_learning_rate(lr: f64, kl: f64, cfg: &PpoConfig) -> f64 {
+    if kl > cfg.desired_kl * 2.0 {
+        (lr / cfg.lr_factor).max(cfg.lr_min)
+    } else if kl < cfg.desired_kl / 2.0 && kl > 0.0 {
+        (lr * cfg.lr_factor).min(cfg.lr_max)
+    } else {
+        lr
+    }
+}
+
+/// Mean over samples of `KL(N(μ_old, σ_old) ‖ N(μ, σ))` summed over actions
+/// (rsl_rl's expression, including its `+1e-5` inside the log).
+pub fn kl_mean(mu: &[f32], sigma: &[f32], old_mu: &[f32], old_sigma: &[f32], a: usize) -> f64 {
+    let n = mu.len() / a;
+    let mut s = 0.0f64;
+    for i in 0..mu.len() {
+        let (m, sg) = (mu[i] as f64, sigma[i % sigma.len()] as f64);
+        let (mo, so) = (old_mu[i] as f64, old_sigma[i] as f64);
+        s += (sg / so + 1e-5).ln() + (so * so + (mo - m).powi(2)) / (2.0 * sg * sg) - 0.5;
+    }
+    s / n.max(1) as f64
+}
+
+/// The tensors of one minibatch (normalized observations), any float dtype.
+#[derive(Debug, Clone)]
+pub struct LossInputs {
+    /// `[M, obs]` normalized.
+    pub obs: Tensor,
+    /// `[M, A]`.
+    pub actions: Tensor,
+    /// `[M]`.
+    pub old_log_probs: Tensor,
+    /// `[M]` old values.
+    pub target_values: Tensor,
+    /// `[M]`.
+    pub returns: Tensor,
+    /// `[M]`.
+    pub advantages: Tensor,
+}
+
+/// The loss and its parts.
+#[derive(Debug, Clone)]
+pub struct Loss {
+    /// surrogate + c_v · value − c_e · entropy.
+    pub total: Tensor,
+    /// Clipped surrogate loss.
+    pub surrogate: Tensor,
+    /// (Clipped) value loss.
+    pub value: Tensor,
+    /// Mean entropy.
+    pub entropy: Tensor,
+    /// Action mean `[M, A]` of the current parameters.
+    pub mu: Tensor,
+}
+
+/// The PPO loss of one minibatch (module doc), as one candle graph.
+pub fn ppo_loss(model: &ActorCritic, b: &LossInputs, cfg: &PpoConfig) -> candle_core::Result<Loss> {
+    let eps = cfg.clip_param;
+    let mu = model.action_mean(&b.obs)?;
+    let value = model.evaluate(&b.obs)?;
+    let log_prob = model.log_prob(&mu, &b.actions)?;
+    let entropy = model.entropy()?;
+
+    let ratio = (log_prob - &b.old_log_probs)?.exp()?;
+    let neg_adv = b.advantages.neg()?;
+    let surr = (&neg_adv * &ratio)?;
+    let surr_clipped = (&neg_adv * ratio.clamp(1.0 - eps, 1.0 + eps)?)?;
+    let surrogate = surr.maximum(&surr_clipped)?.mean_all()?;
+
+    let value_loss = if cfg.use_clipped_value_loss {
+        let dv = (&value - &b.target_values)?;
+        let v_clipped = (&b.target_values + dv.clamp(-eps, eps)?)?;
+        let l = (&value - &b.returns)?.sqr()?;
+        let lc = (v_clipped - &b.returns)?.sqr()?;
+        l.maximum(&lc)?.mean_all()?
+    } else {
+        (&value - &b.returns)?.sqr()?.mean_all()?
+    };
+    let total =
+        ((&surrogate + (&value_loss * cfg.value_loss_coef)?)? - (&entropy * cfg.entropy_coef)?)?;
+    Ok(Loss {
+        total,
+        surrogate,
+        value: value_loss,
+        entropy,
+        mu,
+    })
+}
+
+/// Seconds spent in each phase of an update.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateTiming {
+    /// Gathering and normalizing minibatches, building input tensors.
+    pub gather_s: f64,
+    /// Forward pass and loss.
+    pub forward_s: f64,
+    /// `loss.backward()`.
+    pub backward_s: f64,
+    /// KL, grad-norm clip and Adam.
+    pub optimizer_s: f64,
+    /// Whole update.
+    pub total_s: f64,
+}
+
+/// Means over the minibatches of one update.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// Value loss.
+    pub value_loss: f64,
+    /// Surrogate loss.
+    pub surrogate_loss: f64,
+    /// Entropy.
+    pub entropy: f64,
+    /// KL (0 with the fixed schedule).
+    pub kl: f64,
+    /// KL of every minibatch, in order (empty with the fixed schedule).
+    pub kls: Vec<f64>,
+    /// Gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Phase times.
+    pub timing: UpdateTiming,
+}
+
+/// What the policy does for a batch of observations.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ActOutput {
+    /// Sampled actions `[n, A]`.
+    pub actions: Vec<f32>,
+    /// Σ log-probs `[n]`.
+    pub log_probs: Vec<f32>,
+    /// Values `[n]`.
+    pub values: Vec<f32>,
+    /// Means `[n, A]`.
+    pub mu: Vec<f32>,
+    /// Stds `[n, A]`.
+    pub sigma: Vec<f32>,
+}
+
+/// The learner state: networks, optimizer, normalizer, RNG, counters.
+#[derive(Debug, Clone)]
+pub struct Ppo {
+    /// Configuration.
+    pub cfg: PpoConfig,
+    /// Actor, critic, std.
+    pub model: ActorCritic,
+    /// Adam (its `lr` is the current learning rate).
+    pub optimizer: Adam,
+    /// Running observation statistics (when enabled).
+    pub normalizer: Option<Normalizer>,
+    /// The one RNG (init, sampling, shuffling).
+    pub rng: ChaCha8Rng,
+    /// Updates done.
+    pub iteration: u64,
+    /// Environment steps consumed.
+    pub env_steps: u64,
+    /// Version of the current policy.
+    pub policy_version: u64,
+    device: Device,
+    mb: Minibatch,
+}
+
+impl Ppo {
+    /// Fresh learner: networks initialised from `cfg.seed`, f32 on `device`.
+    pub fn new(
+        num_obs: usize,
+        num_actions: usize,
+        cfg: PpoConfig,
+        device: &Device,
+    ) -> Result<Self, PpoError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let model = ActorCritic::new(
+            num_obs,
+            num_actions,
+            &cfg.model,
+            &mut rng,
+            DType::F32,
+            device,
+        )?;
+        let optimizer = Adam::new(
+            model.named_vars(),
+            cfg.learning_rate,
+            cfg.adam_beta1,
+            cfg.adam_beta2,
+            cfg.adam_eps,
+        )?;
+        let normalizer = cfg
+            .obs_normalization
+            .then(|| Normalizer::new(num_obs, cfg.normalizer_eps));
+        Ok(Self {
+            cfg,
+            model,
+            optimizer,
+            normalizer,
+            rng,
+            iteration: 0,
+            env_steps: 0,
+            policy_version: 0,
+            device: device.clone(),
+            mb: Minibatch::default(),
+        })
+    }
+
+    /// The device.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Current normalizer `(mean, std)` (identity when off).
+    pub fn obs_norm(&self) -> (Vec<f32>, Vec<f32>) {
+        match &self.normalizer {
+            Some(n) => (n.mean_f32(), n.std_f32()),
+            None => (vec![0.0; self.model.num_obs], vec![1.0; self.model.num_obs]),
+        }
+    }
+
+    fn obs_tensor(&self, obs: &[f32]) -> Result<Tensor, PpoError> {
+        let d = self.model.num_obs;
+        if obs.len() % d != 0 {
+            return Err(PpoError::Shape {
+                what: "obs",
+                got: obs.len(),
+                dim: d,
+            });
+        }
+        let mut o = obs.to_vec();
+        if self.normalizer.is_some() {
+            let (m, s) = self.obs_norm();
+            normalize_in_place(&mut o, &m, &s, self.cfg.obs_clip);
+        } else {
+            for v in &mut o {
+                *v = v.clamp(-self.cfg.obs_clip, self.cfg.obs_clip);
+            }
+        }
+        Ok(Tensor::from_vec(o, (obs.len() / d, d), &self.device)?)
+    }
+
+    /// V of raw observations `[n, obs]` → `[n]`.
+    pub fn values(&self, obs: &[f32]) -> Result<Vec<f32>, PpoError> {
+        if obs.is_empty() {
+            return Ok(vec![]);
+        }
+        let x = self.obs_tensor(obs)?;
+        Ok(to_f32_vec(&self.model.evaluate(&x)?.detach())?)
+    }
+
+    /// Action means of raw observations `[n, obs]` → `[n, A]` (deterministic).
+    pub fn action_means(&self, obs: &[f32]) -> Result<Vec<f32>, PpoError> {
+        let x = self.obs_tensor(obs)?;
+        Ok(to_f32_vec(&self.model.action_mean(&x)?.detach())?)
+    }
+
+    /// Sample actions for raw observations `[n, obs]` (advances the RNG).
+    pub fn act(&mut self, obs: &[f32]) -> Result<ActOutput, PpoError> {
+        let x = self.obs_tensor(obs)?;
+        let n = x.dim(0)?;
+        let a = self.model.num_actions;
+        let mu = to_f32_vec(&self.model.action_mean(&x)?.detach())?;
+        let std = self.model.std_vec()?;
+        let mut actions = Vec::with_capacity(n * a);
+        for (i, m) in mu.iter().enumerate() {
+            let e: f32 = StandardNormal.sample(&mut self.rng);
+            actions.push(m + std[i % a] * e);
+        }
+        let mu_t = Tensor::from_slice(&mu, (n, a), &self.device)?;
+        let act_t = Tensor::from_slice(&actions, (n, a), &self.device)?;
+        let log_probs = to_f32_vec(&self.model.log_prob(&mu_t, &act_t)?.detach())?;
+        let values = to_f32_vec(&self.model.evaluate(&x)?.detach())?;
+        let sigma = (0..n * a).map(|i| std[i % a]).collect();
+        Ok(ActOutput {
+            actions,
+            log_probs,
+            values,
+            mu,
+            sigma,
+        })
+    }
+
+    /// Bootstrap values (time-outs and the last observation), GAE, returns, advantage
+    /// normalization. `last_obs` `[N, obs]` is the observation after the last step.
+    pub fn compute_returns(
+        &self,
+        storage: &mut RolloutStorage,
+        last_obs: &[f32],
+    ) -> Result<(), PpoError> {
+        let last_values = self.values(last_obs)?;
+        let idx = storage.timeout_indices();
+        let d = storage.obs_dim;
+        let mut tobs = Vec::with_capacity(idx.len() * d);
+        for &i in &idx {
+            tobs.extend_from_slice(&storage.timeout_obs[i * d..(i + 1) * d]);
+        }
+        let timeout_values = self.values(&tobs)?;
+        storage.compute_returns(
+            &last_values,
+            &timeout_values,
+            self.cfg.gamma as f32,
+            self.cfg.lam as f32,
+        )?;
+        storage.normalize_advantages();
+        Ok(())
+    }
+
+    fn minibatch_inputs(&mut self) -> Result<LossInputs, PpoError> {
+        let (d, a) = (self.model.num_obs, self.model.num_actions);
+        let (mean, std) = self.obs_norm();
+        let mb = &mut self.mb;
+        let m = mb.len;
+        if self.normalizer.is_some() {
+            normalize_in_place(&mut mb.obs, &mean, &std, self.cfg.obs_clip);
+        } else {
+            let c = self.cfg.obs_clip;
+            for v in &mut mb.obs {
+                *v = v.clamp(-c, c);
+            }
+        }
+        let dev = &self.device;
+        Ok(LossInputs {
+            obs: Tensor::from_slice(&mb.obs, (m, d), dev)?,
+            actions: Tensor::from_slice(&mb.actions, (m, a), dev)?,
+            old_log_probs: Tensor::from_slice(&mb.old_log_probs, m, dev)?,
+            target_values: Tensor::from_slice(&mb.values, m, dev)?,
+            returns: Tensor::from_slice(&mb.returns, m, dev)?,
+            advantages: Tensor::from_slice(&mb.advantages, m, dev)?,
+        })
+    }
+
+    /// One PPO update on a full storage whose returns are computed. Then the normalizer
+    /// (if on) absorbs the batch, and the counters advance.
+    pub fn update(&mut self, storage: &RolloutStorage) -> Result<UpdateStats, PpoError> {
+        let t_start = Instant::now();
+        let mut timing = UpdateTiming::default();
+        let mut stats = UpdateStats::default();
+        let batches = storage.minibatch_indices(self.cfg.num_mini_batches, &mut self.rng);
+        let a = self.model.num_actions;
+        let mut count = 0usize;
+        for _epoch in 0..self.cfg.num_learning_epochs {
+            for idx in &batches {
+                let t0 = Instant::now();
+                let mut mb = std::mem::take(&mut self.mb);
+                storage.gather(idx, &mut mb);
+                self.mb = mb;
+                let inputs = self.minibatch_inputs()?;
+                let t1 = Instant::now();
+                let loss = ppo_loss(&self.model, &inputs, &self.cfg)?;
+                let total = loss.total.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+                let t2 = Instant::now();
+
+                if self.cfg.schedule == Schedule::Adaptive {
+                    let mu = to_f32_vec(&loss.mu.detach())?;
+                    let sigma = self.model.std_vec()?;
+                    let kl = kl_mean(&mu, &sigma, &self.mb.old_mu, &self.mb.old_sigma, a);
+                    self.optimizer.lr = adapt_learning_rate(self.optimizer.lr, kl, &self.cfg);
+                    stats.kl += kl;
+                    stats.kls.push(kl);
+                }
+                let t3 = Instant::now();
+                let grads = loss.total.backward()?;
+                let t4 = Instant::now();
+                let (scale, norm) = self.optimizer.clip_factor(&grads, self.cfg.max_grad_norm)?;
+                self.optimizer.step(&grads, scale)?;
+                let t5 = Instant::now();
+
+                stats.value_loss += loss.value.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+                stats.surrogate_loss += loss.surrogate.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+                stats.entropy += loss.entropy.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+                stats.grad_norm += norm;
+                count += 1;
+                tracing::trace!(total, norm, lr = self.optimizer.lr, "ppo minibatch");
+                timing.gather_s += (t1 - t0).as_secs_f64();
+                timing.forward_s += (t2 - t1).as_secs_f64();
+                timing.optimizer_s += (t3 - t2).as_secs_f64() + (t5 - t4).as_secs_f64();
+                timing.backward_s += (t4 - t3).as_secs_f64();
+            }
+        }
+        let c = count.max(1) as f64;
+        stats.value_loss /= c;
+        stats.surrogate_loss /= c;
+        stats.entropy /= c;
+        stats.kl /= c;
+        stats.grad_norm /= c;
+        stats.learning_rate = self.optimizer.lr;
+        if let Some(n) = &mut self.normalizer {
+            n.update(&storage.obs);
+        }
+        self.iteration += 1;
+        self.env_steps += storage.batch_size() as u64;
+        self.policy_version += 1;
+        timing.total_s = t_start.elapsed().as_secs_f64();
+        stats.timing = timing;
+        tracing::debug!(?stats, "ppo update");
+        Ok(stats)
+    }
+
+    /// The current actor and normalizer as a policy file; `meta` supplies everything
+    /// else (its `policy_version` and `trained_env_steps` are set from the counters).
+    pub fn export_policy(&self, mut meta: PolicyMeta) -> Result<PolicyFile, PpoError> {
+        let (mean, std) = self.obs_norm();
+        meta.policy_version = self.policy_version;
+        meta.trained_env_steps = self.env_steps;
+        meta.obs_clip = self.cfg.obs_clip;
+        Ok(self.model.export_policy(meta, mean, std)?)
+    }
+}

@@ -1,0 +1,60 @@
+//! The KL-adaptive learning rate follows rsl_rl's rule, on a script and inside updates.
+
+use candle_core::Device;
+use learner::ppo::{adapt_learning_rate, Ppo, PpoConfig};
+use learner::storage::RolloutStorage;
+use learner::toy;
+
+#[test]
+fn scripted_kl_sequence() {
+    let cfg = PpoConfig::default();
+    let mut lr = 1e-3;
+    let mut step = |kl: f64| {
+        lr = adapt_learning_rate(lr, kl, &cfg);
+        lr
+    };
+    let eq = |a: f64, b: f64| assert!((a - b).abs() <= 1e-15 * b.abs().max(1e-300), "{a} vs {b}");
+    eq(step(0.03), 1e-3 / 1.5); // > 2·0.01: decrease
+    eq(step(0.001), 1e-3); // < 0.005: increase
+    eq(step(0.01), 1e-3); // in band
+    eq(step(0.02), 1e-3); // exactly 2·desired: not greater
+    eq(step(0.005), 1e-3); // exactly desired/2: not smaller
+    eq(step(0.0), 1e-3); // KL = 0 never increases (rsl_rl's `kl_mean > 0`)
+    eq(step(f64::NAN), 1e-3); // NaN changes nothing
+                              // Floor: 1e-3 / 1.5^k reaches 1e-5 after 12 steps and stays.
+    let mut last = 0.0;
+    for _ in 0..30 {
+        last = step(1.0);
+    }
+    assert_eq!(last, 1e-5);
+    eq(step(0.004), 1.5e-5);
+    // Cap.
+    for _ in 0..40 {
+        last = step(1e-4);
+    }
+    assert_eq!(last, 1e-2);
+    eq(step(0.5), 1e-2 / 1.5);
+}
+
+/// Inside real updates the optimizer's lr is the rule replayed over the minibatch KLs.
+#[test]
+fn update_applies_the_rule_per_minibatch() {
+    let mut cfg = PpoConfig::default();
+    cfg.model.actor_hidden_dims = vec![16, 16];
+    cfg.model.critic_hidden_dims = vec![16, 16];
+    cfg.seed = 3;
+    let dev = Device::Cpu;
+    let mut ppo = Ppo::new(toy::OBS_DIM, toy::NUM_ACTIONS, cfg.clone(), &dev).unwrap();
+    let mut env = toy::PointMass::new(16, 3);
+    let mut st = RolloutStorage::new(8, 16, toy::OBS_DIM, toy::NUM_ACTIONS);
+    let mut lr = cfg.learning_rate;
+    for _ in 0..4 {
+        let it = toy::iteration(&mut ppo, &mut env, &mut st).unwrap();
+        assert_eq!(it.update.kls.len(), 20);
+        for kl in &it.update.kls {
+            lr = adapt_learning_rate(lr, *kl, &cfg);
+        }
+        assert_eq!(ppo.optimizer.lr, lr);
+        assert_eq!(it.update.learning_rate, lr);
+    }
+}
