@@ -7,9 +7,9 @@
 //! force `F = 2·clip(u, ±1)`; semi-implicit Euler with dt = 0.05 s and damping 0.5 /s.
 //! Observation `[x − g, v, x]`. Reward per step `exp(−((x − g)/0.25)²)` ∈ (0, 1].
 //! An episode is **terminated** when |x| > 2 (leaving the track forfeits the remaining
-//! reward) and **truncated** (time-out) after 100 steps (5 s). The best return is ≈ 80–85
-//! (the approach costs ~15–20 steps on average); a zero action scores ≈ 22, a random
-//! policy less.
+//! reward) and **truncated** (time-out) after 100 steps (5 s). The best return is ≈ 88
+//! on the seeded evaluation set of the tests (the approach costs ~12 steps on average);
+//! an untrained policy scores 12–21 there.
 
 use crate::checkpoint::RngState;
 use crate::ppo::{Ppo, PpoError, UpdateStats};
