@@ -12,7 +12,7 @@
 //! deterministic. The parameter dtype is chosen by the caller (f32 for training, f64
 //! for gradient checks); the device is passed in.
 
-use crate::ops::elu;
+use crate::ops::bias_elu;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use deploy::policy::{PolicyFile, PolicyMeta};
 use rand::Rng;
@@ -100,10 +100,11 @@ impl Network {
         let last = self.layers.len() - 1;
         let mut h = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
-            h = l.forward(&h)?;
-            if i < last {
-                h = elu(&h)?;
-            }
+            h = if i < last {
+                bias_elu(&h.matmul(&l.weight.t()?)?, &l.bias)?
+            } else {
+                l.forward(&h)?
+            };
         }
         Ok(h)
     }
