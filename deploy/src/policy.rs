@@ -1019,7 +1019,11 @@ mod tests {
         let mut worst = 0.0f64;
         let mut x = -100.0f32;
         while x < 5.0 {
-            let exact = if x > 0.0 { x as f64 } else { (x as f64).exp_m1() };
+            let exact = if x > 0.0 {
+                x as f64
+            } else {
+                (x as f64).exp_m1()
+            };
             worst = worst.max((elu(x) as f64 - exact).abs());
             x += 0.000_37;
         }

@@ -12,7 +12,7 @@
 //! deterministic. The parameter dtype is chosen by the caller (f32 for training, f64
 //! for gradient checks); the device is passed in.
 
-use crate::ops::bias_elu;
+use crate::ops::linear;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use deploy::policy::{PolicyFile, PolicyMeta};
 use rand::Rng;
@@ -44,8 +44,8 @@ impl Default for ModelConfig {
     }
 }
 
-/// One affine layer, `y = x Wᵀ + b`.
-#[derive(Debug, Clone)]
+/// One affine layer, `y = x Wᵀ + b`. (No `Clone`: a clone would share the variables.)
+#[derive(Debug)]
 pub struct Linear {
     /// Weight `[out, in]`.
     pub weight: Var,
@@ -72,14 +72,14 @@ impl Linear {
         })
     }
 
-    /// `x [B, in] → [B, out]`.
+    /// `x [B, in] → [B, out]` (one fused graph node on CPU, see [`crate::ops`]).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        x.matmul(&self.weight.t()?)?.broadcast_add(&self.bias)
+        linear(x, &self.weight, &self.bias, false)
     }
 }
 
 /// An MLP with ELU after every layer but the last.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Network {
     /// The layers, input first.
     pub layers: Vec<Linear>,
@@ -100,18 +100,14 @@ impl Network {
         let last = self.layers.len() - 1;
         let mut h = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
-            h = if i < last {
-                bias_elu(&h.matmul(&l.weight.t()?)?, &l.bias)?
-            } else {
-                l.forward(&h)?
-            };
+            h = linear(&h, &l.weight, &l.bias, i < last)?;
         }
         Ok(h)
     }
 }
 
 /// Actor, critic and the action std.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct ActorCritic {
     /// Policy network: obs → action mean.
     pub actor: Network,

@@ -1,22 +1,29 @@
-//! Fused candle ops for the hot path of the PPO update.
+//! Fused candle op for the hot path of the PPO update: one dense layer
+//! `y = act(x Wᵀ + b)` (act = ELU with α = 1, or identity) as a single graph node.
 //!
-//! Profiling the update (`bench-ppo`, perf) showed, besides the matmuls: libm `expf` /
-//! `expm1f` in ELU (~17 % of the time), and many full passes over `[24 576, 512]`
-//! activations — candle's `broadcast_add` for the bias, its ELU, and ELU's backward,
-//! which candle builds from ~8 element-wise ops (`zeros_like`, `gt`, `le`, two casts,
-//! two muls, an add), each a fresh 50 MB allocation. Here, on CPU:
-//! - [`bias_elu`]: `y = ELU(z + b)` as one [`CustomOp2`], one pass; its backward is one
-//!   pass `dz = dy · (y > 0 ? 1 : y + 1)` (for x ≤ 0, y = eˣ − 1 so y + 1 = eˣ) plus
-//!   `db = Σ_rows dz`;
-//! - [`elu`]: the same without the bias.
+//! Why: profiling the update (`bench-ppo`, perf) showed, besides the matmuls, libm
+//! `expf`/`expm1f` in ELU (~17 % of the time) and many full passes over the
+//! `[24 576, 512]` activations, each a fresh 50 MB allocation (page faults + zeroing):
+//! candle's `broadcast_add` for the bias, its ELU, ELU's backward (built from ~8
+//! element-wise ops), and in the backward pass one zero-init + add per graph node.
+//! The composite `matmul → broadcast_add → elu` is 4 nodes (with the transpose of W).
 //!
-//! ELU uses `deploy::policy::elu` (branch-free polynomial exp, vectorizes), the very
-//! function the robot runs. Everything stays in candle's graph and autograd; only the
-//! element-wise kernels are fused, and they run on rayon. Other devices and dtypes fall
-//! back to candle's ops, so the code stays device-generic. [`set_fused`] switches the
-//! fused kernels off (for benchmarks and the gradient check).
+//! [`linear`] on CPU is one [`CustomOp3`]:
+//! - forward: candle's own CPU matmul (`BackendStorage::matmul`, the same gemm call as
+//!   `Tensor::matmul`) into a fresh buffer, then bias and ELU **in place** in one pass;
+//!   ELU is `deploy::policy::elu` (branch-free polynomial exp that vectorizes, the very
+//!   function the robot runs);
+//! - backward: one pass `dz = dy · (y > 0 ? 1 : y + 1)` (for x ≤ 0, y = eˣ − 1 so
+//!   y + 1 = eˣ) that also accumulates `db = Σ_rows dz` (fixed row chunks, summed in
+//!   order, so deterministic); then `dW = dzᵀ x` and `dx = dz W` with candle matmuls,
+//!   and `dx` is skipped when `x` needs no gradient (the observations of the first layer).
+//!
+//! Everything stays in candle's graph and autograd. Other devices and dtypes fall back
+//! to candle's composite ops, so the code stays device-generic. [`set_fused`] switches
+//! the fused op off (benchmarks, gradient check of both paths).
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor};
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -24,35 +31,34 @@ static FUSED: AtomicBool = AtomicBool::new(true);
 /// Elements per rayon task.
 const CHUNK: usize = 1 << 15;
 
-/// Use the fused CPU kernels (default true).
+/// Use the fused CPU op (default true).
 pub fn set_fused(on: bool) {
     FUSED.store(on, Ordering::Relaxed);
 }
 
-/// Whether the fused CPU kernels are in use.
+/// Whether the fused CPU op is in use.
 pub fn fused() -> bool {
     FUSED.load(Ordering::Relaxed)
 }
 
-fn fusable(x: &Tensor) -> bool {
-    fused() && x.device().is_cpu() && matches!(x.dtype(), DType::F32 | DType::F64)
-}
-
-/// ELU (α = 1).
-pub fn elu(x: &Tensor) -> Result<Tensor> {
-    if fusable(x) {
-        x.contiguous()?.apply_op1(Elu)
-    } else {
-        x.elu(1.0)
+/// `act(x Wᵀ + b)` for `x [B, in]`, `W [out, in]`, `b [out]`; ELU (α = 1) when `elu`.
+pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor, elu: bool) -> Result<Tensor> {
+    let fusable = fused()
+        && x.device().is_cpu()
+        && matches!(x.dtype(), DType::F32 | DType::F64)
+        && x.rank() == 2
+        && w.rank() == 2
+        && b.rank() == 1
+        && x.dtype() == w.dtype()
+        && x.dtype() == b.dtype();
+    if fusable {
+        return x.apply_op3(w, &b.contiguous()?, Linear { elu });
     }
-}
-
-/// `ELU(z + b)` for `z [B, n]`, `b [n]`.
-pub fn bias_elu(z: &Tensor, b: &Tensor) -> Result<Tensor> {
-    if fusable(z) && z.rank() == 2 && b.rank() == 1 && z.dtype() == b.dtype() {
-        z.contiguous()?.apply_op2(&b.contiguous()?, BiasElu)
+    let z = x.matmul(&w.t()?)?.broadcast_add(b)?;
+    if elu {
+        z.elu(1.0)
     } else {
-        elu(&z.broadcast_add(b)?)
+        Ok(z)
     }
 }
 
@@ -96,38 +102,32 @@ impl Float for f64 {
 fn contiguous<'a, T>(v: &'a [T], l: &Layout, op: &str) -> Result<&'a [T]> {
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&v[a..b]),
-        None => Err(candle_core::Error::Msg(format!("{op}: non-contiguous input"))),
+        None => Err(candle_core::Error::Msg(format!(
+            "{op}: non-contiguous input"
+        ))),
     }
 }
 
-/// `out[i] = f(a[i], b[i % b.len()])`, parallel, rows of `b.len()` kept whole.
-fn zip_rows<T: Float>(a: &[T], b: &[T], f: impl Fn(T, T) -> T + Sync + Send) -> Vec<T> {
-    let n = b.len().max(1);
-    let mut out = vec![T::ZERO; a.len()];
-    let rows_per_task = (CHUNK / n).max(1) * n;
-    out.par_chunks_mut(rows_per_task)
-        .zip(a.par_chunks(rows_per_task))
-        .for_each(|(o, a)| {
-            for (o, a) in o.chunks_mut(n).zip(a.chunks(n)) {
-                for ((o, a), b) in o.iter_mut().zip(a).zip(b) {
-                    *o = f(*a, *b);
-                }
-            }
-        });
-    out
+fn rows_per_task(n: usize) -> usize {
+    (CHUNK / n.max(1)).max(1)
 }
 
-/// `out[i] = f(a[i], b[i])`, parallel.
-fn zip_same<T: Float>(a: &[T], b: &[T], f: impl Fn(T, T) -> T + Sync + Send) -> Vec<T> {
-    let mut out = vec![T::ZERO; a.len()];
-    out.par_chunks_mut(CHUNK)
-        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
-        .for_each(|(o, (a, b))| {
-            for ((o, a), b) in o.iter_mut().zip(a).zip(b) {
-                *o = f(*a, *b);
+/// `z[r, j] = act(z[r, j] + b[j])` in place, parallel over row blocks.
+fn bias_act_in_place<T: Float>(z: &mut [T], b: &[T], elu: bool) {
+    let n = b.len();
+    z.par_chunks_mut(rows_per_task(n) * n).for_each(|c| {
+        for row in c.chunks_exact_mut(n) {
+            if elu {
+                for (o, b) in row.iter_mut().zip(b) {
+                    *o = (*o + *b).elu();
+                }
+            } else {
+                for (o, b) in row.iter_mut().zip(b) {
+                    *o = *o + *b;
+                }
             }
-        });
-    out
+        }
+    });
 }
 
 #[inline(always)]
@@ -139,38 +139,47 @@ fn elu_grad<T: Float>(g: T, y: T) -> T {
     }
 }
 
-struct Elu;
-
-impl CustomOp1 for Elu {
-    fn name(&self) -> &'static str {
-        "cpgrl-elu"
-    }
-
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let out = match s {
-            CpuStorage::F32(v) => {
-                let x = contiguous(v, l, "elu")?;
-                CpuStorage::F32(zip_same(x, x, |x, _| x.elu()))
+/// `[B + 1, n]`: rows `0..B` = dz (ELU backward, or dy itself), row `B` = Σ_rows dz.
+fn dz_db<T: Float>(g: &[T], y: &[T], n: usize, elu: bool) -> Vec<T> {
+    let rows = g.len() / n;
+    let mut out = vec![T::ZERO; (rows + 1) * n];
+    let (dz, db) = out.split_at_mut(rows * n);
+    let step = rows_per_task(n) * n;
+    let partials: Vec<Vec<T>> = dz
+        .par_chunks_mut(step)
+        .zip(g.par_chunks(step).zip(y.par_chunks(step)))
+        .map(|(o, (g, y))| {
+            let mut acc = vec![T::ZERO; n];
+            for ((o, g), y) in o
+                .chunks_exact_mut(n)
+                .zip(g.chunks_exact(n))
+                .zip(y.chunks_exact(n))
+            {
+                for (((o, g), y), a) in o.iter_mut().zip(g).zip(y).zip(acc.iter_mut()) {
+                    let d = if elu { elu_grad(*g, *y) } else { *g };
+                    *o = d;
+                    *a = *a + d;
+                }
             }
-            CpuStorage::F64(v) => {
-                let x = contiguous(v, l, "elu")?;
-                CpuStorage::F64(zip_same(x, x, |x, _| x.elu()))
-            }
-            _ => return Err(candle_core::Error::Msg("elu: f32/f64 only".into())),
-        };
-        Ok((out, l.shape().clone()))
+            acc
+        })
+        .collect();
+    for p in partials {
+        for (d, v) in db.iter_mut().zip(p) {
+            *d = *d + v;
+        }
     }
-
-    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(grad_res.contiguous()?.apply_op2_no_bwd(res, &EluGrad)?))
-    }
+    out
 }
 
-struct BiasElu;
+/// One dense layer as a single graph node.
+struct Linear {
+    elu: bool,
+}
 
-impl CustomOp2 for BiasElu {
+impl CustomOp3 for Linear {
     fn name(&self) -> &'static str {
-        "cpgrl-bias-elu"
+        "cpgrl-linear"
     }
 
     fn cpu_fwd(
@@ -179,44 +188,65 @@ impl CustomOp2 for BiasElu {
         l1: &Layout,
         s2: &CpuStorage,
         l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let n = *l1.dims().last().unwrap_or(&0);
-        if l2.dims() != [n] {
-            return Err(candle_core::Error::Msg("bias-elu: bias shape".into()));
+        let (m, k) = l1.shape().dims2()?;
+        let (n, k2) = l2.shape().dims2()?;
+        if k != k2 || l3.dims() != [n] {
+            return Err(candle_core::Error::Msg(format!(
+                "linear: x {:?}, W {:?}, b {:?}",
+                l1.dims(),
+                l2.dims(),
+                l3.dims()
+            )));
         }
-        let out = match (s1, s2) {
+        let wt = l2.transpose(0, 1)?;
+        let mut out = s1.matmul(s2, (1, m, n, k), l1, &wt)?;
+        match (&mut out, s3) {
             (CpuStorage::F32(z), CpuStorage::F32(b)) => {
-                let (z, b) = (contiguous(z, l1, "bias-elu")?, contiguous(b, l2, "bias-elu")?);
-                CpuStorage::F32(zip_rows(z, b, |z, b| (z + b).elu()))
+                bias_act_in_place(z, contiguous(b, l3, "linear")?, self.elu)
             }
             (CpuStorage::F64(z), CpuStorage::F64(b)) => {
-                let (z, b) = (contiguous(z, l1, "bias-elu")?, contiguous(b, l2, "bias-elu")?);
-                CpuStorage::F64(zip_rows(z, b, |z, b| (z + b).elu()))
+                bias_act_in_place(z, contiguous(b, l3, "linear")?, self.elu)
             }
-            _ => return Err(candle_core::Error::Msg("bias-elu: f32/f64 only".into())),
-        };
-        Ok((out, l1.shape().clone()))
+            _ => return Err(candle_core::Error::Msg("linear: f32/f64 only".into())),
+        }
+        Ok((out, Shape::from((m, n))))
     }
 
     fn bwd(
         &self,
-        _z: &Tensor,
+        x: &Tensor,
+        w: &Tensor,
         _b: &Tensor,
-        res: &Tensor,
-        grad_res: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let dz = grad_res.contiguous()?.apply_op2_no_bwd(res, &EluGrad)?;
-        let db = dz.sum(0)?;
-        Ok((Some(dz), Some(db)))
+        y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (m, n) = y.dims2()?;
+        let both = dy
+            .contiguous()?
+            .apply_op2_no_bwd(y, &DzDb { elu: self.elu })?;
+        let dz = both.narrow(0, 0, m)?;
+        let db = both.narrow(0, m, 1)?.reshape(n)?;
+        let dw = dz.t()?.matmul(x)?;
+        let dx = if x.track_op() {
+            Some(dz.matmul(w)?)
+        } else {
+            None
+        };
+        Ok((dx, Some(dw), Some(db)))
     }
 }
 
-/// `dx = dy · (y > 0 ? 1 : y + 1)` from the upstream gradient and the ELU output.
-struct EluGrad;
+/// `(dy, y) → [dz; db]` (see [`dz_db`]).
+struct DzDb {
+    elu: bool,
+}
 
-impl CustomOp2 for EluGrad {
+impl CustomOp2 for DzDb {
     fn name(&self) -> &'static str {
-        "cpgrl-elu-grad"
+        "cpgrl-linear-grad"
     }
 
     fn cpu_fwd(
@@ -226,17 +256,22 @@ impl CustomOp2 for EluGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
+        let (m, n) = l1.shape().dims2()?;
         let out = match (s1, s2) {
-            (CpuStorage::F32(g), CpuStorage::F32(y)) => {
-                let (g, y) = (contiguous(g, l1, "elu-grad")?, contiguous(y, l2, "elu-grad")?);
-                CpuStorage::F32(zip_same(g, y, elu_grad))
-            }
-            (CpuStorage::F64(g), CpuStorage::F64(y)) => {
-                let (g, y) = (contiguous(g, l1, "elu-grad")?, contiguous(y, l2, "elu-grad")?);
-                CpuStorage::F64(zip_same(g, y, elu_grad))
-            }
-            _ => return Err(candle_core::Error::Msg("elu-grad: f32/f64 only".into())),
+            (CpuStorage::F32(g), CpuStorage::F32(y)) => CpuStorage::F32(dz_db(
+                contiguous(g, l1, "linear-grad")?,
+                contiguous(y, l2, "linear-grad")?,
+                n,
+                self.elu,
+            )),
+            (CpuStorage::F64(g), CpuStorage::F64(y)) => CpuStorage::F64(dz_db(
+                contiguous(g, l1, "linear-grad")?,
+                contiguous(y, l2, "linear-grad")?,
+                n,
+                self.elu,
+            )),
+            _ => return Err(candle_core::Error::Msg("linear-grad: f32/f64 only".into())),
         };
-        Ok((out, l1.shape().clone()))
+        Ok((out, Shape::from((m + 1, n))))
     }
 }

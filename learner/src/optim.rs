@@ -8,7 +8,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
 
 /// Per-variable Adam state.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct AdamParam {
     /// Name (as in [`crate::model::ActorCritic::named_vars`]).
     pub name: String,
@@ -21,7 +21,7 @@ pub struct AdamParam {
 }
 
 /// Adam over a fixed, ordered list of variables.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Adam {
     /// Learning rate (changed by the adaptive schedule).
     pub lr: f64,

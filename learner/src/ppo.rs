@@ -284,7 +284,7 @@ pub struct ActOutput {
 }
 
 /// The learner state: networks, optimizer, normalizer, RNG, counters.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Ppo {
     /// Configuration.
     pub cfg: PpoConfig,

@@ -34,6 +34,90 @@ struct Args {
     /// Use candle's built-in ELU (unfused backward).
     #[arg(long)]
     plain: bool,
+    /// Instead of the update, time the individual ops of one minibatch (one JSON line).
+    #[arg(long)]
+    ops: bool,
+}
+
+/// Median wall time of `f` over 5 runs (after one warm-up), in ms.
+fn time_ms(mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?;
+    let mut t = Vec::new();
+    for _ in 0..5 {
+        let s = std::time::Instant::now();
+        f()?;
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[2])
+}
+
+/// Per-op timings at minibatch size (the shapes of the [512, 256, 128] MLP).
+fn op_timings(m: usize, obs_dim: usize) -> Result<serde_json::Value> {
+    use candle_core::{DType, Tensor};
+    let dev = Device::Cpu;
+    let mut out = serde_json::Map::new();
+    let dims = [obs_dim, 512, 256, 128, 12];
+    for w in dims.windows(2) {
+        let (k, n) = (w[0], w[1]);
+        let x = Tensor::randn(0f32, 1.0, (m, k), &dev)?;
+        let wt = Tensor::randn(0f32, 1.0, (n, k), &dev)?;
+        let g = Tensor::randn(0f32, 1.0, (m, n), &dev)?;
+        let flops = 2.0 * (m * n * k) as f64;
+        let fwd = time_ms(|| Ok(drop(x.matmul(&wt.t()?)?)))?;
+        let dx = time_ms(|| Ok(drop(g.matmul(&wt)?)))?;
+        let dw = time_ms(|| Ok(drop(x.t()?.matmul(&g)?)))?;
+        let dw_t = time_ms(|| Ok(drop(g.t()?.matmul(&x)?)))?;
+        out.insert(
+            format!("matmul_{m}x{k}x{n}"),
+            serde_json::json!({
+                "fwd_x_wT_ms": fwd, "bwd_dx_g_w_ms": dx, "bwd_dw_xT_g_ms": dw, "bwd_dw_gT_x_ms": dw_t,
+                "gflops_fwd": flops / fwd / 1e6, "gflops_dx": flops / dx / 1e6,
+                "gflops_dw": flops / dw / 1e6,
+            }),
+        );
+    }
+    let x = Tensor::randn(0f32, 1.0, (m, 256), &dev)?;
+    let xv = candle_core::Var::from_tensor(&x)?;
+    let wv = candle_core::Var::from_tensor(&Tensor::randn(0f32, 0.05, (512, 256), &dev)?)?;
+    let bv = candle_core::Var::from_tensor(&Tensor::randn(0f32, 0.05, 512, &dev)?)?;
+    let z = Tensor::randn(0f32, 1.0, (m, 512), &dev)?;
+    let mut e = serde_json::Map::new();
+    for fused in [true, false] {
+        learner::ops::set_fused(fused);
+        let tag = if fused { "fused" } else { "candle" };
+        e.insert(
+            format!("{tag}_linear_elu_fwd"),
+            time_ms(|| Ok(drop(learner::ops::linear(&xv, &wv, &bv, true)?)))?.into(),
+        );
+        e.insert(
+            format!("{tag}_linear_elu_fwd_bwd"),
+            time_ms(|| {
+                let y = learner::ops::linear(&xv, &wv, &bv, true)?;
+                Ok(drop(y.sum_all()?.backward()?))
+            })?
+            .into(),
+        );
+    }
+    learner::ops::set_fused(true);
+    e.insert(
+        "candle_add".into(),
+        time_ms(|| Ok(drop((&z + &z)?)))?.into(),
+    );
+    e.insert(
+        "candle_sum_dim0".into(),
+        time_ms(|| Ok(drop(z.sum(0)?)))?.into(),
+    );
+    e.insert(
+        "candle_elu".into(),
+        time_ms(|| Ok(drop(z.elu(1.0)?)))?.into(),
+    );
+    out.insert(
+        format!("layer_{m}x256_to_512_ms"),
+        serde_json::Value::Object(e),
+    );
+    out.insert("dtype".into(), format!("{:?}", DType::F32).into());
+    Ok(serde_json::Value::Object(out))
 }
 
 fn main() -> Result<()> {
@@ -53,6 +137,13 @@ fn main() -> Result<()> {
         ..PpoConfig::default()
     };
     let dev = Device::Cpu;
+    if args.ops {
+        let mut v = op_timings(args.samples / args.minibatches, obs_dim)?;
+        v["bench"] = "ppo_ops".into();
+        v["rayon_threads"] = rayon::current_num_threads().into();
+        println!("{v}");
+        return Ok(());
+    }
     let mut ppo = Ppo::new(obs_dim, 12, cfg, &dev)?;
 
     // A synthetic rollout: random observations, actions sampled by the policy.
@@ -63,10 +154,17 @@ fn main() -> Result<()> {
     let mut terminated = vec![false; envs];
     let mut truncated = vec![false; envs];
     for _ in 0..steps {
-        obs.iter_mut().for_each(|o| *o = rng.random_range(-1.0..1.0));
-        rewards.iter_mut().for_each(|r| *r = rng.random_range(0.0..0.1));
-        terminated.iter_mut().for_each(|t| *t = rng.random_bool(0.002));
-        truncated.iter_mut().for_each(|t| *t = rng.random_bool(0.002));
+        obs.iter_mut()
+            .for_each(|o| *o = rng.random_range(-1.0..1.0));
+        rewards
+            .iter_mut()
+            .for_each(|r| *r = rng.random_range(0.0..0.1));
+        terminated
+            .iter_mut()
+            .for_each(|t| *t = rng.random_bool(0.002));
+        truncated
+            .iter_mut()
+            .for_each(|t| *t = rng.random_bool(0.002));
         let out = ppo.act(&obs)?;
         st.add(&Transition {
             obs: &obs,
