@@ -40,12 +40,12 @@ struct Args {
 }
 
 /// Median wall time of `f` over 5 runs (after one warm-up), in ms.
-fn time_ms(mut f: impl FnMut() -> Result<()>) -> Result<f64> {
-    f()?;
+fn time_ms<T>(mut f: impl FnMut() -> Result<T>) -> Result<f64> {
+    drop(f()?);
     let mut t = Vec::new();
     for _ in 0..5 {
         let s = std::time::Instant::now();
-        f()?;
+        drop(f()?);
         t.push(s.elapsed().as_secs_f64() * 1e3);
     }
     t.sort_by(f64::total_cmp);
@@ -64,10 +64,10 @@ fn op_timings(m: usize, obs_dim: usize) -> Result<serde_json::Value> {
         let wt = Tensor::randn(0f32, 1.0, (n, k), &dev)?;
         let g = Tensor::randn(0f32, 1.0, (m, n), &dev)?;
         let flops = 2.0 * (m * n * k) as f64;
-        let fwd = time_ms(|| Ok(drop(x.matmul(&wt.t()?)?)))?;
-        let dx = time_ms(|| Ok(drop(g.matmul(&wt)?)))?;
-        let dw = time_ms(|| Ok(drop(x.t()?.matmul(&g)?)))?;
-        let dw_t = time_ms(|| Ok(drop(g.t()?.matmul(&x)?)))?;
+        let fwd = time_ms(|| Ok(x.matmul(&wt.t()?)?))?;
+        let dx = time_ms(|| Ok(g.matmul(&wt)?))?;
+        let dw = time_ms(|| Ok(x.t()?.matmul(&g)?))?;
+        let dw_t = time_ms(|| Ok(g.t()?.matmul(&x)?))?;
         out.insert(
             format!("matmul_{m}x{k}x{n}"),
             serde_json::json!({
@@ -88,30 +88,21 @@ fn op_timings(m: usize, obs_dim: usize) -> Result<serde_json::Value> {
         let tag = if fused { "fused" } else { "candle" };
         e.insert(
             format!("{tag}_linear_elu_fwd"),
-            time_ms(|| Ok(drop(learner::ops::linear(&xv, &wv, &bv, true)?)))?.into(),
+            time_ms(|| Ok(learner::ops::linear(&xv, &wv, &bv, true)?))?.into(),
         );
         e.insert(
             format!("{tag}_linear_elu_fwd_bwd"),
             time_ms(|| {
                 let y = learner::ops::linear(&xv, &wv, &bv, true)?;
-                Ok(drop(y.sum_all()?.backward()?))
+                Ok(y.sum_all()?.backward()?)
             })?
             .into(),
         );
     }
     learner::ops::set_fused(true);
-    e.insert(
-        "candle_add".into(),
-        time_ms(|| Ok(drop((&z + &z)?)))?.into(),
-    );
-    e.insert(
-        "candle_sum_dim0".into(),
-        time_ms(|| Ok(drop(z.sum(0)?)))?.into(),
-    );
-    e.insert(
-        "candle_elu".into(),
-        time_ms(|| Ok(drop(z.elu(1.0)?)))?.into(),
-    );
+    e.insert("candle_add".into(), time_ms(|| Ok((&z + &z)?))?.into());
+    e.insert("candle_sum_dim0".into(), time_ms(|| Ok(z.sum(0)?))?.into());
+    e.insert("candle_elu".into(), time_ms(|| Ok(z.elu(1.0)?))?.into());
     out.insert(
         format!("layer_{m}x256_to_512_ms"),
         serde_json::Value::Object(e),
