@@ -1,0 +1,215 @@
+//! Benchmark of one PPO update at the paper's size: 98 304 samples (4096 envs × 24
+//! steps), 5 epochs × 4 minibatches of 24 576, obs dim 80 (obs_full), 12 actions,
+//! [512, 256, 128] actor and critic. Prints ONE JSON line: per-rep times, the median,
+//! the ratio against PyTorch's 7.9 s on 2 threads, and the phase breakdown of the
+//! median rep. `--plain` uses candle's own ELU instead of the fused kernel.
+
+use anyhow::Result;
+use candle_core::Device;
+use clap::Parser;
+use deploy::obs::ObsSpace;
+use learner::ppo::{Ppo, PpoConfig, UpdateStats};
+use learner::storage::{RolloutStorage, Transition};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// PyTorch 2.15, 2 threads, same update (measured on this machine).
+const PYTORCH_S: f64 = 7.9;
+
+#[derive(Parser, Debug)]
+#[command(about = "Time one PPO update (candle, CPU)")]
+struct Args {
+    /// Repetitions (median reported).
+    #[arg(long, default_value_t = 3)]
+    reps: usize,
+    /// Samples per update (multiple of 24 × minibatches).
+    #[arg(long, default_value_t = 98_304)]
+    samples: usize,
+    /// Epochs.
+    #[arg(long, default_value_t = 5)]
+    epochs: usize,
+    /// Minibatches per epoch.
+    #[arg(long, default_value_t = 4)]
+    minibatches: usize,
+    /// Use candle's built-in ELU (unfused backward).
+    #[arg(long)]
+    plain: bool,
+    /// Instead of the update, time the individual ops of one minibatch (one JSON line).
+    #[arg(long)]
+    ops: bool,
+}
+
+/// Median wall time of `f` over 5 runs (after one warm-up), in ms.
+fn time_ms<T>(mut f: impl FnMut() -> Result<T>) -> Result<f64> {
+    drop(f()?);
+    let mut t = Vec::new();
+    for _ in 0..5 {
+        let s = std::time::Instant::now();
+        drop(f()?);
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[2])
+}
+
+/// Per-op timings at minibatch size (the shapes of the [512, 256, 128] MLP).
+fn op_timings(m: usize, obs_dim: usize) -> Result<serde_json::Value> {
+    use candle_core::{DType, Tensor};
+    let dev = Device::Cpu;
+    let mut out = serde_json::Map::new();
+    let dims = [obs_dim, 512, 256, 128, 12];
+    for w in dims.windows(2) {
+        let (k, n) = (w[0], w[1]);
+        let x = Tensor::randn(0f32, 1.0, (m, k), &dev)?;
+        let wt = Tensor::randn(0f32, 1.0, (n, k), &dev)?;
+        let g = Tensor::randn(0f32, 1.0, (m, n), &dev)?;
+        let flops = 2.0 * (m * n * k) as f64;
+        let fwd = time_ms(|| Ok(x.matmul(&wt.t()?)?))?;
+        let dx = time_ms(|| Ok(g.matmul(&wt)?))?;
+        let dw = time_ms(|| Ok(x.t()?.matmul(&g)?))?;
+        let dw_t = time_ms(|| Ok(g.t()?.matmul(&x)?))?;
+        out.insert(
+            format!("matmul_{m}x{k}x{n}"),
+            serde_json::json!({
+                "fwd_x_wT_ms": fwd, "bwd_dx_g_w_ms": dx, "bwd_dw_xT_g_ms": dw, "bwd_dw_gT_x_ms": dw_t,
+                "gflops_fwd": flops / fwd / 1e6, "gflops_dx": flops / dx / 1e6,
+                "gflops_dw": flops / dw / 1e6,
+            }),
+        );
+    }
+    let x = Tensor::randn(0f32, 1.0, (m, 256), &dev)?;
+    let xv = candle_core::Var::from_tensor(&x)?;
+    let wv = candle_core::Var::from_tensor(&Tensor::randn(0f32, 0.05, (512, 256), &dev)?)?;
+    let bv = candle_core::Var::from_tensor(&Tensor::randn(0f32, 0.05, 512, &dev)?)?;
+    let z = Tensor::randn(0f32, 1.0, (m, 512), &dev)?;
+    let mut e = serde_json::Map::new();
+    for fused in [true, false] {
+        learner::ops::set_fused(fused);
+        let tag = if fused { "fused" } else { "candle" };
+        e.insert(
+            format!("{tag}_linear_elu_fwd"),
+            time_ms(|| Ok(learner::ops::linear(&xv, &wv, &bv, true)?))?.into(),
+        );
+        e.insert(
+            format!("{tag}_linear_elu_fwd_bwd"),
+            time_ms(|| {
+                let y = learner::ops::linear(&xv, &wv, &bv, true)?;
+                Ok(y.sum_all()?.backward()?)
+            })?
+            .into(),
+        );
+    }
+    learner::ops::set_fused(true);
+    e.insert("candle_add".into(), time_ms(|| Ok((&z + &z)?))?.into());
+    e.insert("candle_sum_dim0".into(), time_ms(|| Ok(z.sum(0)?))?.into());
+    e.insert("candle_elu".into(), time_ms(|| Ok(z.elu(1.0)?))?.into());
+    out.insert(
+        format!("layer_{m}x256_to_512_ms"),
+        serde_json::Value::Object(e),
+    );
+    out.insert("dtype".into(), format!("{:?}", DType::F32).into());
+    Ok(serde_json::Value::Object(out))
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    let args = Args::parse();
+    learner::ops::set_fused(!args.plain);
+    let obs_dim = ObsSpace::Full.layout().dim();
+    let steps = 24;
+    let envs = args.samples / steps;
+    let cfg = PpoConfig {
+        num_learning_epochs: args.epochs,
+        num_mini_batches: args.minibatches,
+        seed: 1,
+        ..PpoConfig::default()
+    };
+    let dev = Device::Cpu;
+    if args.ops {
+        let mut v = op_timings(args.samples / args.minibatches, obs_dim)?;
+        v["bench"] = "ppo_ops".into();
+        v["rayon_threads"] = rayon::current_num_threads().into();
+        println!("{v}");
+        return Ok(());
+    }
+    let mut ppo = Ppo::new(obs_dim, 12, cfg, &dev)?;
+
+    // A synthetic rollout: random observations, actions sampled by the policy.
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut st = RolloutStorage::new(steps, envs, obs_dim, 12);
+    let mut obs = vec![0.0f32; envs * obs_dim];
+    let mut rewards = vec![0.0f32; envs];
+    let mut terminated = vec![false; envs];
+    let mut truncated = vec![false; envs];
+    for _ in 0..steps {
+        obs.iter_mut()
+            .for_each(|o| *o = rng.random_range(-1.0..1.0));
+        rewards
+            .iter_mut()
+            .for_each(|r| *r = rng.random_range(0.0..0.1));
+        terminated
+            .iter_mut()
+            .for_each(|t| *t = rng.random_bool(0.002));
+        truncated
+            .iter_mut()
+            .for_each(|t| *t = rng.random_bool(0.002));
+        let out = ppo.act(&obs)?;
+        st.add(&Transition {
+            obs: &obs,
+            actions: &out.actions,
+            log_probs: &out.log_probs,
+            values: &out.values,
+            mu: &out.mu,
+            sigma: &out.sigma,
+            rewards: &rewards,
+            terminated: &terminated,
+            truncated: &truncated,
+            timeout_obs: &obs,
+        })?;
+    }
+    ppo.compute_returns(&mut st, &obs)?;
+
+    let mut runs: Vec<UpdateStats> = Vec::new();
+    for _ in 0..args.reps {
+        runs.push(ppo.update(&st)?);
+    }
+    let mut order: Vec<usize> = (0..runs.len()).collect();
+    order.sort_by(|a, b| runs[*a].timing.total_s.total_cmp(&runs[*b].timing.total_s));
+    let med = &runs[order[order.len() / 2]];
+    let t = med.timing;
+    let n_mb = (args.epochs * args.minibatches) as f64;
+    let line = serde_json::json!({
+        "bench": "ppo_update",
+        "samples": args.samples,
+        "minibatch": args.samples / args.minibatches,
+        "epochs": args.epochs,
+        "minibatches": args.minibatches,
+        "obs_dim": obs_dim,
+        "actions": 12,
+        "hidden": [512, 256, 128],
+        "fused_elu": !args.plain,
+        "rayon_threads": rayon::current_num_threads(),
+        "candle_threads": candle_core::utils::get_num_threads(),
+        "reps": args.reps,
+        "times_s": runs.iter().map(|r| r.timing.total_s).collect::<Vec<_>>(),
+        "median_s": t.total_s,
+        "ratio_vs_pytorch_7.9s": t.total_s / PYTORCH_S,
+        "median_breakdown_s": {
+            "gather": t.gather_s,
+            "forward": t.forward_s,
+            "backward": t.backward_s,
+            "optimizer": t.optimizer_s,
+        },
+        "per_minibatch_ms": {
+            "forward": 1e3 * t.forward_s / n_mb,
+            "backward": 1e3 * t.backward_s / n_mb,
+            "optimizer": 1e3 * t.optimizer_s / n_mb,
+            "total": 1e3 * t.total_s / n_mb,
+        },
+    });
+    println!("{line}");
+    Ok(())
+}
