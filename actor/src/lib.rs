@@ -8,6 +8,7 @@ pub mod env;
 pub mod measure;
 pub mod reward;
 pub mod robot;
+pub mod rollout;
 pub mod sim;
 pub mod vec_env;
 

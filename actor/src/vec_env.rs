@@ -30,6 +30,34 @@ pub enum VecEnvError {
     Robot(#[from] crate::robot::RobotError),
 }
 
+/// A policy that acts for one batch (one thread's environments) at a time. Each thread
+/// owns one instance, so it may keep buffers and its own RNG.
+pub trait BatchPolicy: Send {
+    /// For `n` observations (`n × obs_dim`), write the actions to apply (`n × 12`), the
+    /// policy means (`n × 12`) and the log-probabilities of the actions (`n`).
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        actions: &mut [f32],
+        mu: &mut [f32],
+        log_probs: &mut [f32],
+    );
+}
+
+/// Per-step policy outputs of [`VecEnv::step_policy`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PolicyBuffers {
+    /// Observations the actions were taken in, N × obs_dim.
+    pub obs: Vec<f32>,
+    /// Actions applied, N × 12.
+    pub actions: Vec<f32>,
+    /// Policy means, N × 12.
+    pub mu: Vec<f32>,
+    /// Log-probabilities, N.
+    pub log_probs: Vec<f32>,
+}
+
 /// N environments across T threads.
 pub struct VecEnv {
     batches: Vec<EnvBatch>,
@@ -38,6 +66,8 @@ pub struct VecEnv {
     obs_dim: usize,
     /// Output of the last step.
     pub buf: StepBuffers,
+    /// Policy inputs and outputs of the last [`VecEnv::step_policy`].
+    pub pol: PolicyBuffers,
     /// Episodes finished during the last step.
     pub episodes: Vec<EpisodeInfo>,
 }
@@ -75,6 +105,12 @@ impl VecEnv {
             n,
             obs_dim,
             buf: StepBuffers::new(n, obs_dim),
+            pol: PolicyBuffers {
+                obs: vec![0.0; n * obs_dim],
+                actions: vec![0.0; n * NUM_ACTIONS],
+                mu: vec![0.0; n * NUM_ACTIONS],
+                log_probs: vec![0.0; n],
+            },
             episodes: Vec::new(),
         };
         v.observe();
@@ -198,6 +234,92 @@ impl VecEnv {
         });
         self.episodes.clear();
         for (_, _, _, eps) in jobs {
+            self.episodes.extend(eps);
+        }
+    }
+
+    /// One policy step with the policy evaluated inside the worker threads: each batch
+    /// reads its current observations, asks its own `policies[b]` for actions, and steps.
+    /// `pol` receives the observations, actions, means and log-probabilities; `buf` the
+    /// step outputs. `policies.len()` must equal the number of batches.
+    pub fn step_policy<P: BatchPolicy>(&mut self, policies: &mut [P]) {
+        assert_eq!(policies.len(), self.batches.len(), "one policy per batch");
+        self.pol.obs.copy_from_slice(&self.buf.obs);
+        let d = self.obs_dim;
+        let mut jobs = Vec::with_capacity(self.batches.len());
+        {
+            let StepBuffers {
+                obs,
+                reward,
+                terminated,
+                truncated,
+                final_obs,
+                terms,
+            } = &mut self.buf;
+            let PolicyBuffers {
+                obs: pobs,
+                actions,
+                mu,
+                log_probs,
+            } = &mut self.pol;
+            let (mut o, mut r, mut te, mut tr, mut fo, mut tm) = (
+                &mut obs[..],
+                &mut reward[..],
+                &mut terminated[..],
+                &mut truncated[..],
+                &mut final_obs[..],
+                &mut terms[..],
+            );
+            let (mut po, mut pa, mut pm, mut pl) =
+                (&pobs[..], &mut actions[..], &mut mu[..], &mut log_probs[..]);
+            for (b, p) in self.batches.iter_mut().zip(policies.iter_mut()) {
+                let k = b.len();
+                let (o1, o2) = o.split_at_mut(k * d);
+                let (r1, r2) = r.split_at_mut(k);
+                let (te1, te2) = te.split_at_mut(k);
+                let (tr1, tr2) = tr.split_at_mut(k);
+                let (fo1, fo2) = fo.split_at_mut(k * d);
+                let (tm1, tm2) = tm.split_at_mut(k * MAX_TERMS);
+                let (po1, po2) = po.split_at(k * d);
+                let (pa1, pa2) = pa.split_at_mut(k * NUM_ACTIONS);
+                let (pm1, pm2) = pm.split_at_mut(k * NUM_ACTIONS);
+                let (pl1, pl2) = pl.split_at_mut(k);
+                jobs.push((
+                    b,
+                    p,
+                    (po1, pa1, pm1, pl1),
+                    StepOut {
+                        obs: o1,
+                        reward: r1,
+                        terminated: te1,
+                        truncated: tr1,
+                        final_obs: fo1,
+                        terms: tm1,
+                    },
+                    Vec::new(),
+                ));
+                (o, r, te, tr, fo, tm) = (o2, r2, te2, tr2, fo2, tm2);
+                (po, pa, pm, pl) = (po2, pa2, pm2, pl2);
+            }
+        }
+        self.pool.install(|| {
+            jobs.par_iter_mut()
+                .for_each(|(b, p, (po, pa, pm, pl), out, eps)| {
+                    let k = b.len();
+                    p.act(po, k, pa, pm, pl);
+                    let out = StepOut {
+                        obs: &mut *out.obs,
+                        reward: &mut *out.reward,
+                        terminated: &mut *out.terminated,
+                        truncated: &mut *out.truncated,
+                        final_obs: &mut *out.final_obs,
+                        terms: &mut *out.terms,
+                    };
+                    b.step(pa, out, eps);
+                });
+        });
+        self.episodes.clear();
+        for (_, _, _, _, eps) in jobs {
             self.episodes.extend(eps);
         }
     }

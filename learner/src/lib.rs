@@ -13,10 +13,12 @@
 //! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
 
 pub mod checkpoint;
+pub mod metrics;
 pub mod model;
 pub mod normalizer;
 pub mod ops;
 pub mod optim;
 pub mod ppo;
+pub mod runner;
 pub mod storage;
 pub mod toy;

@@ -30,7 +30,13 @@ struct Args {
     reps: usize,
 }
 
-fn env_rate(model: &Arc<RobotModel>, n: usize, threads: usize, steps: usize, reps: usize) -> anyhow::Result<f64> {
+fn env_rate(
+    model: &Arc<RobotModel>,
+    n: usize,
+    threads: usize,
+    steps: usize,
+    reps: usize,
+) -> anyhow::Result<f64> {
     let mut v = VecEnv::new(EnvConfig::default(), model.clone(), n, threads, 1)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut actions = vec![0.0f32; n * 12];

@@ -1,0 +1,254 @@
+//! Training metrics: one row per iteration, written as CSV and as a JSON channel
+//! (`/metrics`, jsonschema) in an MCAP file that opens in Foxglove, plus PNG training
+//! curves at the end (plotters).
+
+use mcap::records::MessageHeader;
+use mcap::{WriteOptions, Writer};
+use plotters::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Metrics errors.
+#[derive(Debug, Error)]
+pub enum MetricsError {
+    /// File I/O.
+    #[error("metrics I/O: {0}")]
+    Io(#[from] std::io::Error),
+    /// MCAP writer.
+    #[error("mcap: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// Plotting.
+    #[error("plot: {0}")]
+    Plot(String),
+}
+
+/// One iteration's metrics.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct IterationMetrics {
+    /// Iteration (1-based).
+    pub iteration: u64,
+    /// Policy version after the update.
+    pub policy_version: u64,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Wall-clock seconds since the start.
+    pub wall_s: f64,
+    /// Mean return of the episodes finished in this iteration (NaN if none).
+    pub mean_return: f64,
+    /// Mean episode length (s) of those episodes.
+    pub mean_episode_s: f64,
+    /// Fraction of those episodes that ended by a fall.
+    pub fall_rate: f64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Mean reward per step.
+    pub mean_reward: f64,
+    /// Mean |vx* − vx| (m/s) of the finished episodes.
+    pub vx_error: f64,
+    /// Mean per-step value of each reward term over the iteration's samples.
+    pub terms: BTreeMap<String, f64>,
+    /// Mean minibatch KL.
+    pub kl: f64,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Entropy.
+    pub entropy: f64,
+    /// Mean action std.
+    pub action_std: f64,
+    /// Value loss.
+    pub value_loss: f64,
+    /// Surrogate loss.
+    pub surrogate_loss: f64,
+    /// Collection throughput (samples/s).
+    pub collect_samples_per_s: f64,
+    /// Update throughput (samples/s).
+    pub update_samples_per_s: f64,
+    /// Collection time (s).
+    pub collect_s: f64,
+    /// Update time (s).
+    pub update_s: f64,
+}
+
+/// Writes the CSV and MCAP logs and keeps the history for the plots.
+pub struct MetricsLog {
+    dir: PathBuf,
+    csv: BufWriter<File>,
+    mcap: Option<Writer<BufWriter<File>>>,
+    channel: u16,
+    seq: u32,
+    header_written: bool,
+    /// All rows so far.
+    pub history: Vec<IterationMetrics>,
+}
+
+impl MetricsLog {
+    /// Create `dir/metrics.csv` and `dir/metrics.mcap` (appending a suffix when resuming
+    /// would be a caller choice; here files are created fresh).
+    pub fn create(dir: &Path) -> Result<Self, MetricsError> {
+        std::fs::create_dir_all(dir)?;
+        let csv = BufWriter::new(File::create(dir.join("metrics.csv"))?);
+        let mut w = Writer::with_options(
+            BufWriter::new(File::create(dir.join("metrics.mcap"))?),
+            WriteOptions::new().profile("cpgrl"),
+        )?;
+        let schema = serde_json::json!({
+            "type": "object",
+            "title": "cpgrl.TrainingMetrics",
+            "properties": {
+                "iteration": {"type": "integer"},
+                "mean_return": {"type": "number"},
+                "kl": {"type": "number"},
+                "learning_rate": {"type": "number"},
+                "terms": {"type": "object"}
+            }
+        });
+        let sid = w.add_schema(
+            "cpgrl.TrainingMetrics",
+            "jsonschema",
+            schema.to_string().as_bytes(),
+        )?;
+        let channel = w.add_channel(sid, "/metrics", "json", &BTreeMap::new())?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            csv,
+            mcap: Some(w),
+            channel,
+            seq: 0,
+            header_written: false,
+            history: Vec::new(),
+        })
+    }
+
+    /// Append one row.
+    pub fn push(&mut self, m: IterationMetrics) -> Result<(), MetricsError> {
+        let fixed = [
+            ("iteration", m.iteration as f64),
+            ("policy_version", m.policy_version as f64),
+            ("env_steps", m.env_steps as f64),
+            ("wall_s", m.wall_s),
+            ("mean_return", m.mean_return),
+            ("mean_episode_s", m.mean_episode_s),
+            ("fall_rate", m.fall_rate),
+            ("episodes", m.episodes as f64),
+            ("mean_reward", m.mean_reward),
+            ("vx_error", m.vx_error),
+            ("kl", m.kl),
+            ("learning_rate", m.learning_rate),
+            ("entropy", m.entropy),
+            ("action_std", m.action_std),
+            ("value_loss", m.value_loss),
+            ("surrogate_loss", m.surrogate_loss),
+            ("collect_samples_per_s", m.collect_samples_per_s),
+            ("update_samples_per_s", m.update_samples_per_s),
+            ("collect_s", m.collect_s),
+            ("update_s", m.update_s),
+        ];
+        if !self.header_written {
+            let mut h: Vec<String> = fixed.iter().map(|(k, _)| k.to_string()).collect();
+            h.extend(m.terms.keys().map(|k| format!("term_{k}")));
+            writeln!(self.csv, "{}", h.join(","))?;
+            self.header_written = true;
+        }
+        let mut row: Vec<String> = fixed.iter().map(|(_, v)| format!("{v}")).collect();
+        row.extend(m.terms.values().map(|v| format!("{v}")));
+        writeln!(self.csv, "{}", row.join(","))?;
+        self.csv.flush()?;
+        if let Some(w) = self.mcap.as_mut() {
+            let t = (m.wall_s * 1e9) as u64;
+            let json = serde_json::to_vec(&m).unwrap_or_default();
+            w.write_to_known_channel(
+                &MessageHeader {
+                    channel_id: self.channel,
+                    sequence: self.seq,
+                    log_time: t,
+                    publish_time: t,
+                },
+                &json,
+            )?;
+            self.seq += 1;
+        }
+        self.history.push(m);
+        Ok(())
+    }
+
+    /// Finish the MCAP file and draw the training curves (`training_curve.png`).
+    pub fn finish(&mut self) -> Result<PathBuf, MetricsError> {
+        if let Some(mut w) = self.mcap.take() {
+            w.finish()?;
+        }
+        let png = self.dir.join("training_curve.png");
+        plot_training_curve(&self.history, &png)?;
+        Ok(png)
+    }
+}
+
+impl Drop for MetricsLog {
+    fn drop(&mut self) {
+        if let Some(mut w) = self.mcap.take() {
+            let _ = w.finish();
+        }
+    }
+}
+
+fn finite_range(v: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for x in v.filter(|x| x.is_finite()) {
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-9 {
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Draw mean return, vx tracking error and episode length against env steps.
+pub fn plot_training_curve(h: &[IterationMetrics], path: &Path) -> Result<(), MetricsError> {
+    let err = |e: String| MetricsError::Plot(e);
+    let root = BitMapBackend::new(path, (1200, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let areas = root.split_evenly((3, 1));
+    let xmax = h
+        .last()
+        .map(|m| m.env_steps as f64 / 1e6)
+        .unwrap_or(1.0)
+        .max(1e-6);
+    let series: [(&str, Box<dyn Fn(&IterationMetrics) -> f64>); 3] = [
+        ("mean return", Box::new(|m| m.mean_return)),
+        ("|vx* - vx| (m/s)", Box::new(|m| m.vx_error)),
+        ("episode length (s)", Box::new(|m| m.mean_episode_s)),
+    ];
+    for (area, (name, f)) in areas.iter().zip(series.iter()) {
+        let (lo, hi) = finite_range(h.iter().map(f));
+        let mut chart = ChartBuilder::on(area)
+            .caption(*name, ("sans-serif", 22))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..xmax, lo..hi)
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("env steps (millions)")
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .draw_series(LineSeries::new(
+                h.iter()
+                    .filter(|m| f(m).is_finite())
+                    .map(|m| (m.env_steps as f64 / 1e6, f(m))),
+                &BLUE,
+            ))
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}

@@ -1,0 +1,418 @@
+//! The on-policy runner (rsl_rl `runners/on_policy_runner.py`): collect → values and
+//! returns → PPO update → log → export / checkpoint, for the CPG-RL environments.
+//!
+//! This is the in-process form: the learner drives a [`VecEnv`] whose worker threads run
+//! the deploy crate's policy inference ([`actor::rollout`]), exactly as an actor process
+//! does. Each iteration the learner exports its actor to a policy file (version v), the
+//! workers load it, collect T steps of N environments (a [`Chunk`]), and the learner
+//! computes V with its critic, GAE and the update.
+
+use crate::checkpoint;
+use crate::metrics::{IterationMetrics, MetricsLog};
+use crate::ppo::{Ppo, PpoConfig, PpoError};
+use crate::storage::{RolloutStorage, Transition};
+use actor::config::{ActionSpaceKind, EnvConfig};
+use actor::reward::MAX_TERMS;
+use actor::rollout::{collect, Chunk, GaussianPolicy};
+use actor::vec_env::{VecEnv, VecEnvError};
+use candle_core::Device;
+use deploy::action::NUM_ACTIONS;
+use deploy::policy::{ActionSpace, PolicyError, PolicyFile, PolicyMeta};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use thiserror::Error;
+
+/// Runner errors.
+#[derive(Debug, Error)]
+pub enum RunnerError {
+    /// PPO.
+    #[error(transparent)]
+    Ppo(#[from] PpoError),
+    /// Environments.
+    #[error(transparent)]
+    Env(#[from] VecEnvError),
+    /// Policy file.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    /// Checkpoint.
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    /// Metrics.
+    #[error(transparent)]
+    Metrics(#[from] crate::metrics::MetricsError),
+    /// Storage.
+    #[error(transparent)]
+    Storage(#[from] crate::storage::StorageError),
+    /// Config.
+    #[error("config: {0}")]
+    Config(String),
+    /// I/O.
+    #[error("I/O: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Everything a training run is built from (TOML, unknown keys refused).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Run name (output directory `runs/<name>` unless `out_dir` is set).
+    pub name: String,
+    /// Output directory.
+    pub out_dir: Option<PathBuf>,
+    /// Environment.
+    pub env: EnvConfig,
+    /// PPO and networks.
+    pub ppo: PpoConfig,
+    /// Environments.
+    pub num_envs: usize,
+    /// Steps per environment per iteration (24).
+    pub num_steps_per_env: usize,
+    /// Environment threads.
+    pub threads: usize,
+    /// Iterations.
+    pub max_iterations: u64,
+    /// Stop after this many minutes of wall-clock time (0 = no limit).
+    pub max_minutes: f64,
+    /// Seed (environments; the PPO seed is `ppo.seed`).
+    pub seed: u64,
+    /// Checkpoint and policy export period (iterations).
+    pub save_interval: u64,
+    /// Start episodes at random lengths (rsl_rl `init_at_random_ep_len`).
+    pub stagger_episodes: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            name: "forward".into(),
+            out_dir: None,
+            env: EnvConfig::default(),
+            ppo: PpoConfig::default(),
+            num_envs: 64,
+            num_steps_per_env: 24,
+            threads: 2,
+            max_iterations: 500,
+            max_minutes: 0.0,
+            seed: 1,
+            save_interval: 25,
+            stagger_episodes: true,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Parse and validate TOML.
+    pub fn from_toml_str(s: &str) -> Result<Self, RunnerError> {
+        let c: Self = toml::from_str(s).map_err(|e| RunnerError::Config(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Read, parse and validate a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, RunnerError> {
+        let s = std::fs::read_to_string(path)
+            .map_err(|e| RunnerError::Config(format!("{}: {e}", path.display())))?;
+        Self::from_toml_str(&s)
+    }
+
+    /// Check every value.
+    pub fn validate(&self) -> Result<(), RunnerError> {
+        self.env
+            .validate()
+            .map_err(|e| RunnerError::Config(e.to_string()))?;
+        let bad = |m: &str| Err(RunnerError::Config(m.to_string()));
+        if self.num_envs == 0 || self.threads == 0 || self.threads > self.num_envs {
+            return bad("need 1 ≤ threads ≤ num_envs");
+        }
+        if self.num_steps_per_env == 0 {
+            return bad("num_steps_per_env must be ≥ 1");
+        }
+        if (self.num_envs * self.num_steps_per_env) % self.ppo.num_mini_batches != 0 {
+            return bad("num_envs × num_steps_per_env must be a multiple of ppo.num_mini_batches");
+        }
+        if !(self.max_minutes.is_finite() && self.max_minutes >= 0.0) {
+            return bad("max_minutes must be ≥ 0");
+        }
+        if self.save_interval == 0 {
+            return bad("save_interval must be ≥ 1");
+        }
+        if self.name.is_empty() || self.name.contains(['/', '\\']) {
+            return bad("name must be a plain non-empty string");
+        }
+        Ok(())
+    }
+
+    /// Output directory.
+    pub fn out_dir(&self) -> PathBuf {
+        self.out_dir
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs").join(&self.name))
+    }
+}
+
+/// Policy-file metadata describing this run's environment (layout, mapping, controller).
+pub fn policy_meta(env: &EnvConfig, layout: &deploy::obs::ObsLayout) -> PolicyMeta {
+    let space = match env.action_space {
+        ActionSpaceKind::Cpg => ActionSpace::Cpg,
+        ActionSpaceKind::JointPd => ActionSpace::JointPd,
+    };
+    let mut meta = PolicyMeta::a1(space, layout.terms().to_vec());
+    meta.cpg.a = env.cpg.a;
+    meta.cpg.d_step = env.cpg.d_step;
+    meta.control.kp = env.gains.kp;
+    meta.control.kd = env.gains.kd;
+    meta.control.torque_limit = env.gains.torque_limit;
+    meta.control.pd_hz = (1.0 / env.sim.dt).round() as u32;
+    meta.control.policy_hz = (1.0 / env.policy_dt()).round() as u32;
+    if space == ActionSpace::JointPd {
+        meta.action.scale = Some(env.joint_pd_scale);
+    }
+    meta
+}
+
+/// Outcome of a run.
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    /// Final policy file.
+    pub policy_path: PathBuf,
+    /// Metrics of every iteration.
+    pub history: Vec<IterationMetrics>,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+}
+
+/// A training run in one process.
+pub struct Runner {
+    /// Configuration.
+    pub cfg: TrainConfig,
+    /// The learner.
+    pub ppo: Ppo,
+    /// Environments.
+    pub venv: VecEnv,
+    meta: PolicyMeta,
+    storage: RolloutStorage,
+    chunk: Chunk,
+    out: PathBuf,
+}
+
+impl Runner {
+    /// Build a fresh run, or resume the learner from `out_dir/checkpoint.safetensors`.
+    pub fn new(cfg: TrainConfig, resume: bool) -> Result<Self, RunnerError> {
+        cfg.validate()?;
+        let out = cfg.out_dir();
+        std::fs::create_dir_all(&out)?;
+        let mut venv = VecEnv::from_config(cfg.env.clone(), cfg.num_envs, cfg.threads, cfg.seed)?;
+        if cfg.stagger_episodes {
+            venv.stagger_episodes();
+        }
+        let layout = venv.batches()[0].layout().clone();
+        let meta = policy_meta(&cfg.env, &layout);
+        let d = venv.obs_dim();
+        let ckpt = out.join("checkpoint.safetensors");
+        let ppo = if resume {
+            let (p, _) = checkpoint::load(&ckpt, &Device::Cpu)?;
+            if p.model.num_obs != d {
+                return Err(RunnerError::Config(format!(
+                    "checkpoint obs dim {} ≠ env obs dim {d}",
+                    p.model.num_obs
+                )));
+            }
+            tracing::info!(
+                iteration = p.iteration,
+                version = p.policy_version,
+                "resumed"
+            );
+            p
+        } else {
+            Ppo::new(d, NUM_ACTIONS, cfg.ppo.clone(), &Device::Cpu)?
+        };
+        let storage = RolloutStorage::new(cfg.num_steps_per_env, cfg.num_envs, d, NUM_ACTIONS);
+        Ok(Self {
+            cfg,
+            ppo,
+            venv,
+            meta,
+            storage,
+            chunk: Chunk::default(),
+            out,
+        })
+    }
+
+    /// Output directory.
+    pub fn out_dir(&self) -> &Path {
+        &self.out
+    }
+
+    /// The current policy as a file.
+    pub fn export(&self) -> Result<PolicyFile, RunnerError> {
+        Ok(self.ppo.export_policy(self.meta.clone())?)
+    }
+
+    fn std12(&self) -> Result<[f32; NUM_ACTIONS], RunnerError> {
+        let v = self.ppo.model.std_vec().map_err(PpoError::from)?;
+        let mut s = [0.0f32; NUM_ACTIONS];
+        for (d, x) in s.iter_mut().zip(v) {
+            // A std that PPO drove to ≤ 0 would make sampling degenerate; keep it tiny.
+            *d = x.max(1e-6);
+        }
+        Ok(s)
+    }
+
+    /// One iteration: collect, evaluate, update. Returns its metrics.
+    pub fn iteration(&mut self, started: Instant) -> Result<IterationMetrics, RunnerError> {
+        let (t_steps, n) = (self.cfg.num_steps_per_env, self.cfg.num_envs);
+        let policy = self.export()?;
+        let std = self.std12()?;
+        let seed = self.cfg.seed ^ self.ppo.iteration.wrapping_mul(0x2545_F491_4F6C_DD1D);
+        let mut samplers = GaussianPolicy::per_thread(&policy, std, seed, self.cfg.threads)?;
+        let t0 = Instant::now();
+        collect(
+            &mut self.venv,
+            &mut samplers,
+            t_steps,
+            self.ppo.policy_version,
+            &std,
+            &mut self.chunk,
+        );
+        let collect_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        // Values of every observation with the learner's critic.
+        let values = self.ppo.values(&self.chunk.obs)?;
+        let d = self.chunk.obs_dim;
+        let sigma: Vec<f32> = (0..n).flat_map(|_| std).collect();
+        self.storage.clear();
+        let c = &self.chunk;
+        for t in 0..t_steps {
+            let (a, b) = (t * n, (t + 1) * n);
+            let terminated: Vec<bool> = c.terminated[a..b].iter().map(|x| *x != 0).collect();
+            let truncated: Vec<bool> = c.truncated[a..b].iter().map(|x| *x != 0).collect();
+            self.storage.add(&Transition {
+                obs: &c.obs[a * d..b * d],
+                actions: &c.actions[a * NUM_ACTIONS..b * NUM_ACTIONS],
+                log_probs: &c.log_probs[a..b],
+                values: &values[a..b],
+                mu: &c.mu[a * NUM_ACTIONS..b * NUM_ACTIONS],
+                sigma: &sigma,
+                rewards: &c.rewards[a..b],
+                terminated: &terminated,
+                truncated: &truncated,
+                timeout_obs: &c.timeout_obs[a * d..b * d],
+            })?;
+        }
+        self.ppo
+            .compute_returns(&mut self.storage, &c.bootstrap_obs)?;
+        let stats = self.ppo.update(&self.storage)?;
+        let update_s = t1.elapsed().as_secs_f64();
+        let samples = (t_steps * n) as f64;
+        let eps = &self.chunk.episodes;
+        let ne = eps.len() as f64;
+        let pdt = self.cfg.env.policy_dt();
+        let mean = |f: &dyn Fn(&actor::env::EpisodeInfo) -> f64| {
+            if eps.is_empty() {
+                f64::NAN
+            } else {
+                eps.iter().map(f).sum::<f64>() / ne
+            }
+        };
+        let names = self.cfg.env.reward.term_names();
+        let mut terms = BTreeMap::new();
+        for (k, name) in names.iter().enumerate().take(MAX_TERMS) {
+            terms.insert(name.to_string(), self.chunk.term_sums[k] / samples);
+        }
+        Ok(IterationMetrics {
+            iteration: self.ppo.iteration,
+            policy_version: self.ppo.policy_version,
+            env_steps: self.ppo.env_steps,
+            wall_s: started.elapsed().as_secs_f64(),
+            mean_return: mean(&|e| e.ret),
+            mean_episode_s: mean(&|e| e.len as f64 * pdt),
+            fall_rate: mean(&|e| e.terminated as u8 as f64),
+            episodes: eps.len() as u64,
+            mean_reward: self.chunk.rewards.iter().map(|r| *r as f64).sum::<f64>() / samples,
+            vx_error: mean(&|e| e.vx_error),
+            terms,
+            kl: stats.kl,
+            learning_rate: stats.learning_rate,
+            entropy: stats.entropy,
+            action_std: std.iter().map(|s| *s as f64).sum::<f64>() / NUM_ACTIONS as f64,
+            value_loss: stats.value_loss,
+            surrogate_loss: stats.surrogate_loss,
+            collect_samples_per_s: samples / collect_s,
+            update_samples_per_s: samples / update_s,
+            collect_s,
+            update_s,
+        })
+    }
+
+    /// Save the checkpoint and the current policy (`policy_latest.safetensors`).
+    pub fn save(&self) -> Result<(), RunnerError> {
+        checkpoint::save(
+            self.out.join("checkpoint.safetensors"),
+            &self.ppo,
+            serde_json::json!({"config": self.cfg}),
+        )?;
+        self.export()?
+            .write_atomic(self.out.join("policy_latest.safetensors"))?;
+        Ok(())
+    }
+
+    /// Train until `max_iterations` or `max_minutes`, with a progress bar; writes the
+    /// metrics (CSV, MCAP, PNG), checkpoints and the final `policy.safetensors`.
+    pub fn train(&mut self, progress: bool) -> Result<TrainOutcome, RunnerError> {
+        let started = Instant::now();
+        let mut log = MetricsLog::create(&self.out)?;
+        std::fs::write(
+            self.out.join("config.toml"),
+            toml::to_string(&self.cfg).unwrap_or_default(),
+        )?;
+        let todo = self.cfg.max_iterations.saturating_sub(self.ppo.iteration);
+        let bar = if progress {
+            indicatif::ProgressBar::new(todo)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} it  ETA {eta}  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        while self.ppo.iteration < self.cfg.max_iterations {
+            if self.cfg.max_minutes > 0.0
+                && started.elapsed().as_secs_f64() > 60.0 * self.cfg.max_minutes
+            {
+                tracing::info!("time limit reached");
+                break;
+            }
+            let m = self.iteration(started)?;
+            bar.set_message(format!(
+                "ret {:.3}  |vx err| {:.3}  ep {:.1}s  falls {:.0}%  {:.0}+{:.0} samples/s",
+                m.mean_return,
+                m.vx_error,
+                m.mean_episode_s,
+                100.0 * m.fall_rate,
+                m.collect_samples_per_s,
+                m.update_samples_per_s
+            ));
+            tracing::debug!(?m, "iteration");
+            log.push(m)?;
+            bar.inc(1);
+            if self.ppo.iteration % self.cfg.save_interval == 0 {
+                self.save()?;
+            }
+        }
+        bar.finish();
+        self.save()?;
+        let policy_path = self.out.join("policy.safetensors");
+        self.export()?.write_atomic(&policy_path)?;
+        let png = log.finish()?;
+        tracing::info!(policy = %policy_path.display(), plot = %png.display(), "training done");
+        Ok(TrainOutcome {
+            policy_path,
+            history: log.history.clone(),
+            wall_s: started.elapsed().as_secs_f64(),
+        })
+    }
+}
