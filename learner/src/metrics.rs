@@ -221,10 +221,11 @@ pub fn plot_training_curve(h: &[IterationMetrics], path: &Path) -> Result<(), Me
         .map(|m| m.env_steps as f64 / 1e6)
         .unwrap_or(1.0)
         .max(1e-6);
-    let series: [(&str, Box<dyn Fn(&IterationMetrics) -> f64>); 3] = [
-        ("mean return", Box::new(|m| m.mean_return)),
-        ("|vx* - vx| (m/s)", Box::new(|m| m.vx_error)),
-        ("episode length (s)", Box::new(|m| m.mean_episode_s)),
+    type Series = fn(&IterationMetrics) -> f64;
+    let series: [(&str, Series); 3] = [
+        ("mean return", |m| m.mean_return),
+        ("|vx* - vx| (m/s)", |m| m.vx_error),
+        ("episode length (s)", |m| m.mean_episode_s),
     ];
     for (area, (name, f)) in areas.iter().zip(series.iter()) {
         let (lo, hi) = finite_range(h.iter().map(f));

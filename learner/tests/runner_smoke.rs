@@ -1,0 +1,62 @@
+//! The single-node runner end to end on a tiny budget: files written, policy loadable by
+//! the deploy crate, resume continues the version count.
+
+use learner::runner::{Runner, TrainConfig};
+
+fn tiny(dir: &std::path::Path) -> TrainConfig {
+    let mut c = TrainConfig::from_toml_str(
+        r#"
+name = "smoke"
+num_envs = 4
+num_steps_per_env = 8
+threads = 2
+max_iterations = 2
+save_interval = 1
+[ppo.model]
+actor_hidden_dims = [32, 32]
+critic_hidden_dims = [32, 32]
+"#,
+    )
+    .unwrap();
+    c.out_dir = Some(dir.to_path_buf());
+    c
+}
+
+#[test]
+fn trains_writes_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("cpgrl-runner-smoke-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut r = Runner::new(tiny(&dir), false).unwrap();
+    let out = r.train(false).unwrap();
+    assert_eq!(out.history.len(), 2);
+    assert_eq!(r.ppo.policy_version, 2);
+    for f in [
+        "policy.safetensors",
+        "checkpoint.safetensors",
+        "metrics.csv",
+        "metrics.mcap",
+        "training_curve.png",
+        "config.toml",
+    ] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let p = deploy::policy::PolicyFile::load(dir.join("policy.safetensors")).unwrap();
+    assert_eq!(p.meta.policy_version, 2);
+    assert_eq!(p.meta.trained_env_steps, 2 * 4 * 8);
+    assert_eq!(
+        p.meta.observation.len(),
+        deploy::obs::ObsSpace::Full.terms().len()
+    );
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "header + 2 rows");
+    // Resume: two more iterations continue from version 2.
+    let mut cfg = tiny(&dir);
+    cfg.max_iterations = 4;
+    let mut r = Runner::new(cfg, true).unwrap();
+    assert_eq!(r.ppo.policy_version, 2);
+    r.train(false).unwrap();
+    assert_eq!(r.ppo.policy_version, 4);
+    // Unknown keys are refused.
+    assert!(TrainConfig::from_toml_str("num_env = 3\n").is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}
