@@ -1,1 +1,16 @@
-//! broker crate.
+//! cpgrl's wire: zenoh key expressions ([`keys`]), versioned binary messages with bounded,
+//! total codecs ([`msg`]), and zenoh session / router configuration with the traffic classes
+//! the cluster uses ([`session`]). The `broker` binary is a zenoh router built on the same
+//! pinned zenoh.
+
+pub mod keys;
+pub mod msg;
+pub mod session;
+
+pub use keys::{validate_id, KeyError, RunKeys};
+pub use msg::{
+    new_incarnation, Codec, Credit, DecodeError, EncodeError, Header, Kind, Limits, Message, Meta,
+    Metrics, Outbox, Payload, Policy, RejectCounters, RejectReason, RejectSnapshot, RobotCommand,
+    RunHash, RunSpec, SeqFilter, SpecEncoding, TrajectoryChunk,
+};
+pub use session::{AclSpec, CreditGate, SessionError, TlsFiles};

@@ -1,1 +1,103 @@
-fn main() {}
+//! `broker`: cpgrl's zenoh router on the pinned zenoh (no plugin ABI to match).
+//!
+//! ```text
+//! broker --listen tcp/0.0.0.0:7447 [--config configs/zenoh/router-tcp.json5] [--lease-ms 3000]
+//! ```
+//! With `--config`, the file is loaded first (unknown keys are errors) and `--listen`, if
+//! given, replaces its listen endpoints. The mode is forced to `router` and multicast
+//! scouting is always off. Logs go through `tracing` (`RUST_LOG`, default `info`). Exits
+//! cleanly (closing the zenoh session) on Ctrl-C / SIGINT or SIGTERM.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use tracing::info;
+
+use broker::session;
+
+#[derive(Debug, Parser)]
+#[command(name = "broker", about = "cpgrl zenoh router")]
+struct Args {
+    /// Endpoint(s) to listen on, e.g. tcp/0.0.0.0:7447 (repeatable). Default: the config
+    /// file's endpoints, or tcp/127.0.0.1:7447 without a config file.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// zenoh JSON5 config file (e.g. configs/zenoh/router-tcp.json5).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Link lease in ms (overrides the config file).
+    #[arg(long)]
+    lease_ms: Option<u64>,
+}
+
+fn build_config(args: &Args) -> Result<zenoh::Config> {
+    let mut cfg = match &args.config {
+        Some(path) => {
+            let mut cfg = session::load_config(path)?;
+            cfg.insert_json5("mode", r#""router""#)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            cfg.insert_json5("scouting/multicast/enabled", "false")
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            if !args.listen.is_empty() {
+                session::set_listen(&mut cfg, &args.listen)?;
+            }
+            cfg
+        }
+        None if args.listen.is_empty() => session::router_config(&["tcp/127.0.0.1:7447"])?,
+        None => session::router_config(&args.listen)?,
+    };
+    if let Some(ms) = args.lease_ms {
+        session::set_lease(&mut cfg, ms)?;
+    }
+    Ok(cfg)
+}
+
+/// Handlers are installed before the router opens, so a signal that arrives while it starts
+/// is not lost.
+struct Signals {
+    term: tokio::signal::unix::Signal,
+    int: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    fn install() -> Result<Signals> {
+        use tokio::signal::unix::{signal, SignalKind};
+        Ok(Signals {
+            term: signal(SignalKind::terminate()).context("installing SIGTERM handler")?,
+            int: signal(SignalKind::interrupt()).context("installing SIGINT handler")?,
+        })
+    }
+
+    async fn wait(&mut self) -> &'static str {
+        tokio::select! {
+            _ = self.int.recv() => "SIGINT",
+            _ = self.term.recv() => "SIGTERM",
+        }
+    }
+}
+
+#[tokio::main]
+async fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let args = Args::parse();
+    let cfg = build_config(&args)?;
+    let mut signals = Signals::install()?;
+    let listen = cfg.get_json("listen/endpoints").unwrap_or_default();
+    let session = session::open(cfg).await.context("opening zenoh router")?;
+    info!(zid = %session.zid(), %listen, "broker router up");
+    let why = signals.wait().await;
+    info!(signal = why, "shutting down");
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow::anyhow!("closing session: {e}"))?;
+    info!("broker stopped");
+    Ok(())
+}
