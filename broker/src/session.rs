@@ -12,7 +12,8 @@
 //! - lease: `transport/link/tx/lease` (ms; 4 keep-alives per lease by default);
 //! - TLS: `transport/link/tls/{root_ca_certificate, listen_private_key, listen_certificate,
 //!   enable_mtls, connect_private_key, connect_certificate, verify_name_on_connect}`,
-//!   whitelist with `transport/link/protocols`;
+//!   whitelist with `transport/link/protocols`; `enable_mtls` must be true on clients as well,
+//!   or they never send their certificate ([`apply_tls_client`]);
 //! - ACL: `access_control` (see [`AclSpec`]).
 //!
 //! `transport/unicast/lowlatency` is never enabled: it disables fragmentation and a
@@ -107,8 +108,12 @@ pub fn client_config(connect: &[impl AsRef<str>]) -> Result<Config, SessionError
     set_connect(&mut cfg, connect)?;
     set(&mut cfg, "connect/timeout_ms", "-1")?;
     set(&mut cfg, "connect/exit_on_failure", "false")?;
-    set(&mut cfg, "connect/retry/period_init_ms", "250")?;
-    set(&mut cfg, "connect/retry/period_max_ms", "2000")?;
+    // `retry` is an optional plain struct in zenoh-config: set it whole.
+    set(
+        &mut cfg,
+        "connect/retry",
+        r#"{"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}"#,
+    )?;
     set(&mut cfg, "scouting/multicast/enabled", "false")?;
     set_lease(&mut cfg, DEFAULT_LEASE_MS)?;
     Ok(cfg)
@@ -198,7 +203,12 @@ pub fn apply_tls_listener(
 
 /// TLS client settings: verify the router against `root_ca` (including its name / IP SAN)
 /// and present this node's certificate. Restricts the node to the `tls` protocol.
+///
+/// Trap (zenoh-link-tls 1.10): a client only sends its certificate when `enable_mtls` is
+/// `true` on the *client* side too; with `connect_certificate` set but `enable_mtls` false the
+/// router logs "peer sent no certificates" and the client retries forever.
 pub fn apply_tls_client(cfg: &mut Config, files: &TlsFiles) -> Result<(), SessionError> {
+    set(cfg, "transport/link/tls/enable_mtls", "true")?;
     set(
         cfg,
         "transport/link/tls/root_ca_certificate",
@@ -411,6 +421,11 @@ fn zerr(e: zenoh::Error) -> SessionError {
 }
 
 /// Open a session.
+///
+/// Note: zenoh 1.10 implements `open(..).await` with `block_in_place` + `block_on`, so it
+/// occupies the calling worker thread until it returns and a `tokio::time::timeout` around it
+/// cannot fire. A client built by [`client_config`] returns only once it reached its router;
+/// spawn it on its own task if the caller must stay responsive.
 pub async fn open(cfg: Config) -> Result<Session, SessionError> {
     zenoh::open(cfg).await.map_err(zerr)
 }

@@ -184,6 +184,7 @@ async fn tls_acl_router_enforces_who_may_put_and_subscribe() {
             return;
         }
     };
+    init_log();
     within(60, async {
         let port = free_port();
         let ep = format!("tls/127.0.0.1:{port}");
@@ -195,7 +196,7 @@ async fn tls_acl_router_enforces_who_may_put_and_subscribe() {
         let open_as = |cn: &str| {
             let mut c = session::client_config(&[&ep]).unwrap();
             session::apply_tls_client(&mut c, &pki.files(cn)).unwrap();
-            async move { within(15, session::open(c)).await.unwrap() }
+            async move { session::open(bounded(c)).await.unwrap() }
         };
         let learner = open_as("learner").await;
         let actor0 = open_as("actor-0").await;
@@ -267,14 +268,23 @@ async fn tls_router_refuses_a_client_without_a_trusted_certificate() {
         session::set_listen(&mut cfg, &[&ep]).unwrap();
         session::apply_tls_listener(&mut cfg, &pki.files("router"), true).unwrap();
         let _router = session::open(cfg).await.unwrap();
-        // "learner" cert signed by a different CA: the mTLS handshake must fail, so open
-        // (which retries forever) must not complete.
+        // "learner" cert signed by a different CA: the mTLS handshake must fail. The client
+        // gives up after 2 s here (zenoh's open blocks its thread, so a tokio timeout around
+        // an open that retries forever could never fire).
         let mut files = other.files("learner");
         files.root_ca = pki.files("router").root_ca; // trusts the router, but isn't trusted
         let mut c = session::client_config(&[&ep]).unwrap();
         session::apply_tls_client(&mut c, &files).unwrap();
-        let r = tokio::time::timeout(Duration::from_secs(3), session::open(c)).await;
+        c.insert_json5("connect/timeout_ms", "2000").unwrap();
+        c.insert_json5("connect/exit_on_failure", "true").unwrap();
+        let r = session::open(c).await;
         assert!(r.is_err(), "client with an untrusted certificate connected");
+        // the right certificate connects to the same router
+        let mut ok = session::client_config(&[&ep]).unwrap();
+        session::apply_tls_client(&mut ok, &pki.files("router")).unwrap();
+        ok.insert_json5("connect/timeout_ms", "5000").unwrap();
+        ok.insert_json5("connect/exit_on_failure", "true").unwrap();
+        session::open(ok).await.unwrap();
     })
     .await;
 }

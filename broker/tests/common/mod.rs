@@ -22,14 +22,28 @@ pub fn tcp(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
+/// zenoh's own logging, from `RUST_LOG` (off unless set).
+pub fn init_log() {
+    zenoh::try_init_log_from_env();
+}
+
 pub async fn router(port: u16) -> Session {
+    init_log();
     let cfg = session::router_config(&[tcp(port)]).unwrap();
     session::open(cfg).await.unwrap()
 }
 
+/// A client that gives up after 10 s instead of retrying forever: zenoh's `open` blocks its
+/// thread, so only zenoh's own connect timeout can bound it (a tokio timeout can't).
+pub fn bounded(mut cfg: zenoh::Config) -> zenoh::Config {
+    cfg.insert_json5("connect/timeout_ms", "10000").unwrap();
+    cfg.insert_json5("connect/exit_on_failure", "true").unwrap();
+    cfg
+}
+
 pub async fn client(port: u16) -> Session {
-    let cfg = session::client_config(&[tcp(port)]).unwrap();
-    within(10, session::open(cfg)).await.unwrap()
+    let cfg = bounded(session::client_config(&[tcp(port)]).unwrap());
+    session::open(cfg).await.unwrap()
 }
 
 /// Await `f`, failing the test after `secs` seconds.
