@@ -966,6 +966,8 @@ impl Payload for TrajectoryChunk {
     }
     fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
         let d = self.dims(limits)?;
+        // Proves every shape product fits in usize (limits are user-configurable).
+        d.payload_len()?;
         self.check_contents(&d)
     }
     fn write(&self, out: &mut Vec<u8>) {
