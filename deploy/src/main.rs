@@ -30,6 +30,15 @@ enum GaitArg {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Load a policy file (all checks), print its metadata summary and the action for one
+    /// observation (zeros unless `--obs` gives a JSON list).
+    Inspect {
+        /// Policy file.
+        policy: std::path::PathBuf,
+        /// Observation as a JSON list of obs_dim numbers.
+        #[arg(long)]
+        obs: Option<String>,
+    },
     /// Run an open-loop coupled-CPG gait through foot mapping and IK.
     Gait {
         #[arg(long, value_enum, default_value = "trot")]
@@ -60,6 +69,29 @@ fn main() -> Result<()> {
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .init();
     match Cli::parse().cmd {
+        Cmd::Inspect { policy, obs } => {
+            let p = deploy::policy::PolicyFile::load(&policy).with_context(|| format!("loading {}", policy.display()))?;
+            let mut mlp = deploy::policy::Mlp::new(&p)?;
+            let d = mlp.obs_dim();
+            let o: Vec<f32> = match obs {
+                Some(j) => serde_json::from_str(&j).context("--obs must be a JSON list of numbers")?,
+                None => vec![0.0; d],
+            };
+            anyhow::ensure!(o.len() == d, "--obs has {} values, the policy expects {d}", o.len());
+            let mut a = [0.0f32; 12];
+            mlp.act(&o, &mut a);
+            let terms: Vec<String> = p.meta.observation.iter().map(|t| format!("{:?}", t.name)).collect();
+            println!(
+                "{{\"policy_version\":{},\"action_space\":\"{:?}\",\"obs_dim\":{d},\"layers\":{},\"trained_env_steps\":{},\"sha256\":\"{}\",\"observation\":\"{}\",\"action\":{:?}}}",
+                p.meta.policy_version,
+                p.meta.action_space,
+                p.layers.len(),
+                p.meta.trained_env_steps,
+                p.meta.sha256_of_tensors,
+                terms.join(" "),
+                a
+            );
+        }
         Cmd::Gait {
             gait,
             mu,
