@@ -10,6 +10,7 @@ pub mod reward;
 pub mod robot;
 pub mod rollout;
 pub mod sim;
+pub mod sim_a1;
 pub mod vec_env;
 
 /// Resolve a path from a config: absolute paths as given; relative paths against the

@@ -1,0 +1,150 @@
+//! Helpers for the end-to-end robot tests: spawn the real `sim-a1` binary on an ephemeral
+//! 127.0.0.1 port, read its ground truth, send it control lines; write a small
+//! deterministic random-weight policy.
+#![allow(dead_code)]
+
+use actor::sim_a1::GroundTruth;
+use deploy::obs::ObsSpace;
+use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
+use std::io::{BufRead, BufReader, Write};
+use std::net::SocketAddr;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+#[derive(serde::Deserialize, Debug, Clone, Copy)]
+pub struct Truth {
+    pub tick: u32,
+    pub t: f64,
+    pub pos: [f64; 3],
+    pub quat: [f64; 4],
+    pub vel_body: [f64; 3],
+    pub vel_world: [f64; 3],
+    pub ang_vel: [f64; 3],
+    pub contact: [bool; 4],
+    pub fallen: bool,
+}
+
+pub struct SimProc {
+    child: Child,
+    stdin: ChildStdin,
+    pub addr: SocketAddr,
+    pub truth: Arc<Mutex<Vec<Truth>>>,
+}
+
+impl SimProc {
+    /// Spawn `sim-a1 --bind 127.0.0.1:0 --lockstep --truth-every N`.
+    pub fn spawn(lockstep: bool, truth_every: u64) -> Self {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_sim-a1"));
+        cmd.args([
+            "--bind",
+            "127.0.0.1:0",
+            "--truth-every",
+            &truth_every.to_string(),
+        ]);
+        if lockstep {
+            cmd.arg("--lockstep");
+        }
+        let mut child = cmd
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn sim-a1");
+        let stdin = child.stdin.take().unwrap();
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        out.read_line(&mut line).expect("ready line");
+        let v: serde_json::Value = serde_json::from_str(&line).expect("ready json");
+        let addr: SocketAddr = v["ready"].as_str().unwrap().parse().unwrap();
+        assert!(addr.ip().is_loopback(), "tests only talk to 127.0.0.1");
+        let truth = Arc::new(Mutex::new(Vec::new()));
+        let t2 = truth.clone();
+        std::thread::spawn(move || {
+            for l in out.lines() {
+                let Ok(l) = l else { break };
+                if let Ok(t) = serde_json::from_str::<Truth>(&l) {
+                    t2.lock().unwrap().push(t);
+                }
+            }
+        });
+        Self {
+            child,
+            stdin,
+            addr,
+            truth,
+        }
+    }
+
+    /// Send a control line; returns the instant just before writing.
+    pub fn control(&mut self, line: &str) -> Instant {
+        let t = Instant::now();
+        writeln!(self.stdin, "{line}").unwrap();
+        self.stdin.flush().unwrap();
+        t
+    }
+
+    pub fn last_truth(&self) -> Option<Truth> {
+        self.truth.lock().unwrap().last().copied()
+    }
+}
+
+impl Drop for SimProc {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "quit");
+        let _ = self.stdin.flush();
+        let deadline = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A deterministic random-weight CPG policy on the full observation space, hidden
+/// `[32, 32]`. Weights uniform in ±0.05 (LCG), output biases μ → 1 (r = 1), ω → slow
+/// (≈ 0.2 Hz), ψ → 0, so it exercises the CPG path without walking off.
+pub fn random_policy(seed: u64) -> PolicyFile {
+    let layout = ObsSpace::Full.layout();
+    let d = layout.dim();
+    let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut rnd = move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 33) as f64 / (1u64 << 31) as f64 * 2.0 - 1.0) as f32
+    };
+    let sizes = [d, 32, 32, 12];
+    let mut layers = Vec::new();
+    for (k, w) in sizes.windows(2).enumerate() {
+        let weights: Vec<f32> = (0..w[0] * w[1]).map(|_| 0.05 * rnd()).collect();
+        let bias: Vec<f32> = if k == sizes.len() - 2 {
+            (0..12)
+                .map(|i| match i / 4 {
+                    0 => -1.0,
+                    1 => -0.9,
+                    _ => 0.0,
+                })
+                .collect()
+        } else {
+            (0..w[1]).map(|_| 0.05 * rnd()).collect()
+        };
+        layers.push((weights, bias));
+    }
+    PolicyFile {
+        meta,
+        layers,
+        obs_mean: vec![0.0; d],
+        obs_std: vec![1.0; d],
+    }
+}
+
+pub fn _unused(_: GroundTruth) {}
