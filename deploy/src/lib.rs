@@ -13,21 +13,36 @@
 //! - [`controller`]: the 1 kHz tick that chains CPG → foot → IK → PD;
 //! - [`state`]: the [`state::RobotState`] both the simulator and the robot fill;
 //! - [`model`]: the A1 numbers shared by all of the above (joint order, limits, geometry);
-//! - [`a1`]: the Unitree A1 low-level UDP wire codec and robot drivers (UDP, dry run).
+//! - [`a1`]: the Unitree A1 low-level UDP wire codec and robot drivers (UDP, dry run);
 //!
-//! Everything except [`a1::driver`] is pure math without I/O and without allocation per tick.
+//! and the robot process built on them:
+//! - [`runtime`]: the 1 kHz control thread and the 100 Hz policy thread;
+//! - [`safety`]: the Passive → StandUp → Policy → Damping state machine and its faults;
+//! - [`estimator`]: base-velocity Kalman filter (IMU + leg kinematics);
+//! - [`command`]: operator commands (velocity, h, g_c, requests) and their sources;
+//! - [`signing`]: Ed25519 policy signatures;
+//! - [`runlog`]: the per-run MCAP log written off the real-time thread.
+//!
+//! Everything except [`a1::driver`], [`runtime`], [`runlog`], [`signing`] and
+//! [`command::stdin_commands`] is pure logic without I/O and without allocation per tick.
 
 pub mod a1;
 pub mod action;
+pub mod command;
 pub mod controller;
 pub mod coupled;
 pub mod cpg;
+pub mod estimator;
 pub mod foot;
 pub mod kinematics;
 pub mod model;
 pub mod obs;
 pub mod pd;
 pub mod policy;
+pub mod runlog;
+pub mod runtime;
+pub mod safety;
+pub mod signing;
 pub mod state;
 
 pub use model::{JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEGS};

@@ -1,0 +1,195 @@
+//! Operator commands: the velocity command (vx, vy, yaw rate), the paper's on-the-fly
+//! body height h and swing clearance g_c, and the state-machine requests — behind the
+//! [`CommandSource`] trait so a zenoh command key can be plugged in later.
+//!
+//! The line protocol ([`parse_line`], one command per line, e.g. on stdin):
+//!
+//! | line | command |
+//! |---|---|
+//! | `v <vx> <vy> <wz>` | velocity command (m/s, m/s, rad/s) |
+//! | `h <m>` | body height |
+//! | `gc <m>` | swing ground clearance |
+//! | `stand` | Passive → StandUp |
+//! | `walk` | StandUp → Policy |
+//! | `passive` | back to Passive (from StandUp or Damping) |
+//! | `stop`, `q`, a line of spaces, an empty line | operator stop → Damping |
+//! | `quit` | stop and end the process |
+//!
+//! Every value is clamped to [`CommandLimits`] (the trained ranges) by
+//! [`CommandLimits::clamp`]; the runtime applies it before use.
+
+use std::sync::mpsc;
+use thiserror::Error;
+
+/// One operator command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Velocity command, body frame (vx m/s, vy m/s, yaw rate rad/s).
+    Velocity([f64; 3]),
+    /// Body height h (m).
+    Height(f64),
+    /// Swing ground clearance g_c (m).
+    Clearance(f64),
+    /// Start the stand-up ramp.
+    Stand,
+    /// Start the policy.
+    Walk,
+    /// Back to Passive.
+    Passive,
+    /// Operator stop (Damping).
+    Stop,
+    /// Stop and end the process.
+    Quit,
+}
+
+/// A line that is not a command.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum CommandError {
+    /// Unknown word or wrong arity.
+    #[error(
+        "unknown command {0:?} (v vx vy wz | h m | gc m | stand | walk | passive | stop | quit)"
+    )]
+    Unknown(String),
+    /// A number that does not parse or is not finite.
+    #[error("bad number {0:?}")]
+    BadNumber(String),
+}
+
+/// Parse one line of the protocol (module doc).
+pub fn parse_line(line: &str) -> Result<Command, CommandError> {
+    let mut it = line.split_whitespace();
+    let Some(word) = it.next() else {
+        return Ok(Command::Stop);
+    };
+    let mut nums = [0.0f64; 3];
+    let mut n = 0;
+    for s in it {
+        let v: f64 = s
+            .parse()
+            .map_err(|_| CommandError::BadNumber(s.to_string()))?;
+        if !v.is_finite() || n == 3 {
+            return Err(if v.is_finite() {
+                CommandError::Unknown(line.to_string())
+            } else {
+                CommandError::BadNumber(s.to_string())
+            });
+        }
+        nums[n] = v;
+        n += 1;
+    }
+    match (word, n) {
+        ("v", 3) => Ok(Command::Velocity(nums)),
+        ("h", 1) => Ok(Command::Height(nums[0])),
+        ("gc", 1) => Ok(Command::Clearance(nums[0])),
+        ("stand", 0) => Ok(Command::Stand),
+        ("walk", 0) => Ok(Command::Walk),
+        ("passive", 0) => Ok(Command::Passive),
+        ("stop" | "q", 0) => Ok(Command::Stop),
+        ("quit", 0) => Ok(Command::Quit),
+        _ => Err(CommandError::Unknown(line.to_string())),
+    }
+}
+
+/// Trained command ranges.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandLimits {
+    /// vx range (m/s).
+    pub vx: [f64; 2],
+    /// vy range (m/s).
+    pub vy: [f64; 2],
+    /// Yaw-rate range (rad/s).
+    pub yaw_rate: [f64; 2],
+    /// h range (m).
+    pub h: [f64; 2],
+    /// g_c range (m).
+    pub g_c: [f64; 2],
+}
+
+impl Default for CommandLimits {
+    /// The paper's omnidirectional ranges (vx, vy, ωz ∈ [−1, 1]) and the documented
+    /// defaults h ∈ [0.17, 0.32] m, g_c ∈ [0.0, 0.12] m (the policy file format has no
+    /// field for these ranges yet).
+    fn default() -> Self {
+        Self {
+            vx: [-1.0, 1.0],
+            vy: [-1.0, 1.0],
+            yaw_rate: [-1.0, 1.0],
+            h: [0.17, 0.32],
+            g_c: [0.0, 0.12],
+        }
+    }
+}
+
+impl CommandLimits {
+    /// Clamp a command's values into the ranges (requests pass unchanged).
+    pub fn clamp(&self, c: Command) -> Command {
+        let cl = |v: f64, r: [f64; 2]| v.clamp(r[0], r[1]);
+        match c {
+            Command::Velocity([x, y, w]) => {
+                Command::Velocity([cl(x, self.vx), cl(y, self.vy), cl(w, self.yaw_rate)])
+            }
+            Command::Height(h) => Command::Height(cl(h, self.h)),
+            Command::Clearance(g) => Command::Clearance(cl(g, self.g_c)),
+            other => other,
+        }
+    }
+}
+
+/// Where commands come from. `poll` must not block and must not allocate: it is called
+/// from the 1 kHz thread.
+pub trait CommandSource: Send {
+    /// The next pending command, if any.
+    fn poll(&mut self) -> Option<Command>;
+}
+
+/// Commands sent through a channel (tests, other threads, a future zenoh subscriber).
+#[derive(Debug)]
+pub struct ChannelCommands(pub mpsc::Receiver<Command>);
+
+impl ChannelCommands {
+    /// A source and the sender feeding it.
+    pub fn new() -> (mpsc::Sender<Command>, Self) {
+        let (tx, rx) = mpsc::channel();
+        (tx, Self(rx))
+    }
+}
+
+impl CommandSource for ChannelCommands {
+    fn poll(&mut self) -> Option<Command> {
+        self.0.try_recv().ok()
+    }
+}
+
+/// No commands at all.
+#[derive(Debug, Default)]
+pub struct NoCommands;
+
+impl CommandSource for NoCommands {
+    fn poll(&mut self) -> Option<Command> {
+        None
+    }
+}
+
+/// Lines from stdin, parsed on a reader thread (bad lines are logged and skipped). End of
+/// input sends nothing (the robot keeps its state; stop with `stop` or Ctrl-C).
+pub fn stdin_commands() -> ChannelCommands {
+    let (tx, src) = ChannelCommands::new();
+    std::thread::Builder::new()
+        .name("stdin-commands".into())
+        .spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::stdin().lock().lines() {
+                let Ok(line) = line else { break };
+                match parse_line(&line) {
+                    Ok(c) => {
+                        if tx.send(c).is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => tracing::warn!(%e, "ignored command line"),
+                }
+            }
+        })
+        .ok();
+    src
+}

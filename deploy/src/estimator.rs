@@ -1,0 +1,206 @@
+//! Base linear-velocity estimator: a linear Kalman filter fusing the IMU acceleration
+//! (prediction) with the leg-kinematics velocity of the feet in contact (measurement), as
+//! legged-robot estimators do (e.g. Bloesch et al. 2012, MIT Cheetah's linear KF).
+//!
+//! State: the trunk-origin velocity in the world frame `v`, one variance per axis.
+//! - **Predict** (every tick): `v ← v + (R f − g ẑ)·dt`, `P ← P + q_a²·dt`, where `f` is
+//!   the accelerometer's specific force (body frame) and `R` the IMU orientation (body →
+//!   world), so gravity is removed with the measured attitude.
+//! - **Update** (per stance foot, contact force > threshold): the foot is assumed still,
+//!   so the base moves at `v_body = −(J(q)·q̇ + ω × p_foot)` (`p_foot` from
+//!   [`crate::kinematics::LegKinematics::fk_trunk`], J the leg Jacobian; hip frames are
+//!   parallel to the trunk); measurement `z = R v_body` with noise `σ_leg²`, `H = I`.
+//!
+//! With `H = I` and isotropic noises the covariance stays diagonal, so the filter is three
+//! scalar filters — no matrices, no allocation. Output: `v` in the body and world frames,
+//! plus a position (x, y integrated; z from the stance-leg kinematics) for visualisation.
+
+use crate::kinematics::LegKinematics;
+use crate::model::LegGeometry;
+use crate::{NUM_JOINTS, NUM_LEGS};
+
+/// Tunables.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorConfig {
+    /// Accelerometer process noise (m/s² per √s of integration).
+    pub accel_noise: f64,
+    /// Leg-kinematics velocity noise per stance foot (m/s).
+    pub leg_noise: f64,
+    /// Foot force above which a foot counts as stance (LowState raw units).
+    pub contact_threshold: f64,
+    /// Gravity (m/s²).
+    pub gravity: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            accel_noise: 2.0,
+            leg_noise: 0.1,
+            contact_threshold: 20.0,
+            gravity: 9.81,
+        }
+    }
+}
+
+/// Estimate of one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Estimate {
+    /// Base velocity, body frame (m/s).
+    pub v_body: [f64; 3],
+    /// Base velocity, world frame (m/s).
+    pub v_world: [f64; 3],
+    /// Base position (m): x, y integrated from v, z from the stance legs.
+    pub pos: [f64; 3],
+    /// Feet used in the update.
+    pub stance: u8,
+    /// Variance of v per axis.
+    pub var: [f64; 3],
+}
+
+/// IMU and joint inputs of one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct EstimatorInput<'a> {
+    /// Orientation (w, x, y, z), body → world.
+    pub quat: [f64; 4],
+    /// Gyroscope (body, rad/s).
+    pub gyro: [f64; 3],
+    /// Accelerometer (specific force, body, m/s²).
+    pub accel: [f64; 3],
+    /// Joint angles.
+    pub q: &'a [f64; NUM_JOINTS],
+    /// Joint velocities.
+    pub dq: &'a [f64; NUM_JOINTS],
+    /// Foot forces (raw).
+    pub foot_force: [f64; NUM_LEGS],
+}
+
+/// Rotate `v` by the unit quaternion `q` (w, x, y, z).
+pub fn quat_rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    let u = [x, y, z];
+    let t = cross(u, v).map(|c| 2.0 * c);
+    let ut = cross(u, t);
+    [
+        v[0] + w * t[0] + ut[0],
+        v[1] + w * t[1] + ut[1],
+        v[2] + w * t[2] + ut[2],
+    ]
+}
+
+/// Rotate `v` by the inverse of the unit quaternion `q`.
+pub fn quat_rotate_inv(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    quat_rotate([q[0], -q[1], -q[2], -q[3]], v)
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// The filter.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    /// Tunables.
+    pub config: EstimatorConfig,
+    kin: LegKinematics,
+    v: [f64; 3],
+    var: [f64; 3],
+    pos: [f64; 3],
+}
+
+impl Estimator {
+    /// At rest, with a large initial variance.
+    pub fn new(config: EstimatorConfig, geom: LegGeometry) -> Self {
+        Self {
+            config,
+            kin: LegKinematics::new(geom),
+            v: [0.0; 3],
+            var: [1.0; 3],
+            pos: [0.0; 3],
+        }
+    }
+
+    /// Back to rest.
+    pub fn reset(&mut self) {
+        self.v = [0.0; 3];
+        self.var = [1.0; 3];
+        self.pos = [0.0; 3];
+    }
+
+    /// One tick of `dt` seconds. Non-finite inputs leave the estimate unchanged.
+    pub fn update(&mut self, dt: f64, inp: &EstimatorInput<'_>) -> Estimate {
+        let c = self.config;
+        let finite = inp
+            .quat
+            .iter()
+            .chain(&inp.gyro)
+            .chain(&inp.accel)
+            .chain(inp.q)
+            .chain(inp.dq)
+            .all(|v| v.is_finite())
+            && dt.is_finite()
+            && dt > 0.0;
+        if !finite {
+            return self.estimate(0);
+        }
+        let n = (inp.quat.iter().map(|v| v * v).sum::<f64>()).sqrt();
+        let quat = if n > 1e-6 {
+            inp.quat.map(|v| v / n)
+        } else {
+            [1.0, 0.0, 0.0, 0.0]
+        };
+        // Predict.
+        let a = quat_rotate(quat, inp.accel);
+        let acc = [a[0], a[1], a[2] - c.gravity];
+        for k in 0..3 {
+            self.v[k] += acc[k] * dt;
+            self.var[k] += c.accel_noise * c.accel_noise * dt;
+        }
+        // Update with each stance foot.
+        let r2 = c.leg_noise * c.leg_noise;
+        let mut stance = 0u8;
+        let mut z_sum = 0.0;
+        for leg in 0..NUM_LEGS {
+            if !(inp.foot_force[leg] > c.contact_threshold) {
+                continue;
+            }
+            let ql = [inp.q[3 * leg], inp.q[3 * leg + 1], inp.q[3 * leg + 2]];
+            let dql = [inp.dq[3 * leg], inp.dq[3 * leg + 1], inp.dq[3 * leg + 2]];
+            let p = self.kin.fk_trunk(leg, ql);
+            let jv = self.kin.foot_velocity(leg, ql, dql);
+            let wp = cross(inp.gyro, p);
+            let vb = [-(jv[0] + wp[0]), -(jv[1] + wp[1]), -(jv[2] + wp[2])];
+            let z = quat_rotate(quat, vb);
+            for k in 0..3 {
+                let gain = self.var[k] / (self.var[k] + r2);
+                self.v[k] += gain * (z[k] - self.v[k]);
+                self.var[k] *= 1.0 - gain;
+            }
+            let pw = quat_rotate(quat, p);
+            z_sum += -pw[2] + self.kin.geom.foot_radius;
+            stance += 1;
+        }
+        self.pos[0] += self.v[0] * dt;
+        self.pos[1] += self.v[1] * dt;
+        if stance > 0 {
+            self.pos[2] = z_sum / stance as f64;
+        }
+        let mut e = self.estimate(stance);
+        e.v_body = quat_rotate_inv(quat, self.v);
+        e
+    }
+
+    fn estimate(&self, stance: u8) -> Estimate {
+        Estimate {
+            v_body: self.v,
+            v_world: self.v,
+            pos: self.pos,
+            stance,
+            var: self.var,
+        }
+    }
+}
