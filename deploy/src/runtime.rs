@@ -173,6 +173,19 @@ pub struct Status {
     pub ticks: u64,
 }
 
+/// A transition as observed by the 1 kHz thread.
+#[derive(Debug, Clone, Copy)]
+pub struct TransitionEvent {
+    /// Wall-clock instant of the tick that made it.
+    pub at: Instant,
+    /// The transition.
+    pub tr: Transition,
+    /// Tick (µs, robot clock) of the newest LowState at that moment.
+    pub state_tick: u32,
+    /// Age of the newest LowState at that moment (s; None: never received).
+    pub state_age_s: Option<f64>,
+}
+
 /// Input snapshot for the policy.
 #[derive(Debug, Clone, Copy)]
 struct PolicyInput {
@@ -202,7 +215,7 @@ pub struct Shared {
     /// Newest status.
     pub status: Mutex<Status>,
     /// Every transition with its wall-clock instant.
-    pub transitions: Mutex<Vec<(Instant, Transition)>>,
+    pub transitions: Mutex<Vec<TransitionEvent>>,
     /// Start of the run.
     pub start: Instant,
 }
@@ -214,7 +227,7 @@ impl Shared {
     }
 
     /// Copy of the transitions so far.
-    pub fn transitions(&self) -> Vec<(Instant, Transition)> {
+    pub fn transitions(&self) -> Vec<TransitionEvent> {
         self.transitions
             .lock()
             .unwrap_or_else(|e| e.into_inner())
@@ -237,6 +250,10 @@ pub struct RuntimeConfig {
     pub autostart: bool,
     /// End the run after this long (None: until quit).
     pub max_seconds: Option<f64>,
+    /// Largest rate of change of h and g_c (m/s): a commanded change is ramped, because
+    /// a step in h is a step in every joint target (10 cm ≈ 0.5 rad at the knee, which
+    /// trips the torque check and jolts the robot).
+    pub foot_rate: f64,
 }
 
 impl Default for RuntimeConfig {
@@ -248,6 +265,7 @@ impl Default for RuntimeConfig {
             contact_threshold: 20.0,
             autostart: false,
             max_seconds: None,
+            foot_rate: 0.1,
         }
     }
 }
@@ -274,6 +292,7 @@ pub struct Runtime<D: RobotDriver> {
     robot: RobotState,
     est: Estimate,
     command: [f64; 3],
+    h_gc_target: [f64; 2],
     // Stand-up ramp.
     stand_from: [f64; NUM_JOINTS],
     stand_to: [f64; NUM_JOINTS],
@@ -442,6 +461,7 @@ pub fn build<D: RobotDriver>(
         robot,
         est: Estimate::default(),
         command: [0.0; 3],
+        h_gc_target: [config.foot.h, config.foot.g_c],
         stand_from: nominal,
         input_seq: 0,
         output_seq: 0,
@@ -602,9 +622,17 @@ impl<D: RobotDriver> Runtime<D> {
             }
             _ => {}
         }
+        let ev = TransitionEvent {
+            at: now,
+            tr,
+            state_tick: self.low_state.tick,
+            state_age_s: self
+                .state_at
+                .map(|s| now.saturating_duration_since(s).as_secs_f64()),
+        };
         if let Ok(mut v) = self.shared.transitions.lock() {
             if v.len() < v.capacity() {
-                v.push((now, tr));
+                v.push(ev);
             }
         }
         if let Some(log) = &self.log {
@@ -631,8 +659,8 @@ impl<D: RobotDriver> Runtime<D> {
     fn handle(&mut self, now: Instant, c: Command) {
         match self.cfg.limits.clamp(c) {
             Command::Velocity(v) => self.command = v,
-            Command::Height(h) => self.controller.set_height(h),
-            Command::Clearance(g) => self.controller.set_clearance(g),
+            Command::Height(h) => self.h_gc_target[0] = h,
+            Command::Clearance(g) => self.h_gc_target[1] = g,
             Command::Stand => self.request(now, Request::Stand),
             Command::Walk => self.request(now, Request::Walk),
             Command::Passive => self.request(now, Request::Passive),
@@ -723,6 +751,15 @@ impl<D: RobotDriver> Runtime<D> {
                 _ => {}
             }
         }
+
+        // h and g_c toward their targets, rate-limited.
+        let step = self.cfg.foot_rate * self.dt;
+        let f = self.controller.config.foot;
+        let (h, g) = (f.h, f.g_c);
+        let toward = |x: f64, target: f64| x + (target - x).clamp(-step, step);
+        self.controller.set_height(toward(h, self.h_gc_target[0]));
+        self.controller
+            .set_clearance(toward(g, self.h_gc_target[1]));
 
         // Policy output.
         let mut external = self.pending_fault.take();
@@ -915,7 +952,7 @@ impl<D: RobotDriver> Runtime<D> {
             ticks: self.stats.clone(),
             inference,
             mode: self.safety.mode(),
-            transitions: shared.transitions().into_iter().map(|(_, t)| t).collect(),
+            transitions: shared.transitions().into_iter().map(|e| e.tr).collect(),
             driver: self.driver.stats(),
             controller: self.controller.stats,
             log_dropped: self.log.as_ref().map_or(0, |l| l.dropped()),

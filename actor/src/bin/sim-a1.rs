@@ -15,7 +15,8 @@
 //! - stdout: first a line `{"ready":"<addr>"}` (the bound address, useful with port 0),
 //!   then, with `--truth-every N` (N > 0), the ground truth every N steps as one JSON
 //!   object per line (`actor::sim_a1::GroundTruth`: tick, t, pos, quat, vel_body,
-//!   vel_world, ang_vel, contact, fallen).
+//!   vel_world, ang_vel, contact, fallen). Every applied control line is acknowledged
+//!   with `{"injected":"<what>","tick":<tick of the first LowState that carries it>}`.
 //! - stdin: control lines for rehearsing faults — `silence`, `resume`, `tip <roll> [pitch]`,
 //!   `qoffset <joint> <rad>`, `push <vx> <vy> <vz>`, `quit`. End of input is ignored.
 
@@ -128,6 +129,14 @@ fn main() -> Result<()> {
                 Control::Inject(i) => {
                     info!(?i, t = robot.time(), "injection");
                     robot.inject(i);
+                    // Acknowledge with the tick of the next LowState that carries it.
+                    let tick = robot.tick().wrapping_add(1000);
+                    writeln!(
+                        out,
+                        "{}",
+                        serde_json::json!({"injected": format!("{i:?}"), "tick": tick})
+                    )?;
+                    out.flush()?;
                 }
             }
         }

@@ -30,6 +30,8 @@ pub struct SimProc {
     stdin: ChildStdin,
     pub addr: SocketAddr,
     pub truth: Arc<Mutex<Vec<Truth>>>,
+    /// Acknowledged injections: (what, tick of the first LowState carrying it).
+    pub injections: Arc<Mutex<Vec<(String, u32)>>>,
 }
 
 impl SimProc {
@@ -60,12 +62,17 @@ impl SimProc {
         let addr: SocketAddr = v["ready"].as_str().unwrap().parse().unwrap();
         assert!(addr.ip().is_loopback(), "tests only talk to 127.0.0.1");
         let truth = Arc::new(Mutex::new(Vec::new()));
-        let t2 = truth.clone();
+        let injections = Arc::new(Mutex::new(Vec::new()));
+        let (t2, i2) = (truth.clone(), injections.clone());
         std::thread::spawn(move || {
             for l in out.lines() {
                 let Ok(l) = l else { break };
                 if let Ok(t) = serde_json::from_str::<Truth>(&l) {
                     t2.lock().unwrap().push(t);
+                } else if let Ok(v) = serde_json::from_str::<serde_json::Value>(&l) {
+                    if let (Some(w), Some(k)) = (v["injected"].as_str(), v["tick"].as_u64()) {
+                        i2.lock().unwrap().push((w.to_string(), k as u32));
+                    }
                 }
             }
         });
@@ -74,6 +81,19 @@ impl SimProc {
             stdin,
             addr,
             truth,
+            injections,
+        }
+    }
+
+    /// Wait for the acknowledgement of the n-th injection; its LowState tick.
+    pub fn injection_tick(&self, n: usize) -> u32 {
+        let deadline = Instant::now() + Duration::from_secs(2);
+        loop {
+            if let Some((_, t)) = self.injections.lock().unwrap().get(n) {
+                return *t;
+            }
+            assert!(Instant::now() < deadline, "injection not acknowledged");
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
 
