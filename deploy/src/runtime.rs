@@ -591,6 +591,11 @@ impl<D: RobotDriver> Runtime<D> {
         &self.driver
     }
 
+    /// The driver, mutably (tests inject states into a `DryRunDriver`).
+    pub fn driver_mut(&mut self) -> &mut D {
+        &mut self.driver
+    }
+
     /// Policy file reload is allowed now (Passive or StandUp).
     pub fn may_load_policy(&self) -> bool {
         self.safety.may_load_policy()

@@ -1,0 +1,133 @@
+//! The 1 kHz tick (`Runtime::tick_at`) and the policy step (`PolicyWorker::step`) do not
+//! allocate in steady state: counting global allocator over 3000 Policy-mode ticks with a
+//! state every tick, a policy output every 10 ticks, operator commands (velocity, h, g_c)
+//! and the MCAP log channel (full → drop path included). This binary holds this single
+//! test; allocations are counted only while `tick_at` / `step` run (the test's own
+//! channel sends and state injections are outside); no tracing subscriber is installed.
+
+use deploy::a1::{DryRunDriver, LowState, RobotDriver};
+use deploy::command::{ChannelCommands, Command};
+use deploy::obs::ObsSpace;
+use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
+use deploy::runlog::LogSink;
+use deploy::runtime::{self, RuntimeConfig};
+use deploy::safety::Mode;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+/// Count only inside `tick_at` / `step` (the test's own channel sends are outside).
+static COUNT: AtomicBool = AtomicBool::new(false);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNT.load(Ordering::SeqCst) {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNT.load(Ordering::SeqCst) {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn state(tick: u32, q: &[f64; 12]) -> LowState {
+    let mut s = LowState {
+        tick,
+        ..LowState::default()
+    };
+    s.imu.quaternion = [1.0, 0.0, 0.0, 0.0];
+    s.imu.accelerometer = [0.0, 0.0, 9.81];
+    for j in 0..12 {
+        s.motor_state[j].q = q[j] as f32;
+    }
+    s.foot_force = [60; 4];
+    s
+}
+
+#[test]
+fn tick_and_policy_step_do_not_allocate() {
+    let layout = ObsSpace::Full.layout();
+    let d = layout.dim();
+    let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
+    let sizes = [d, 512, 256, 128, 12];
+    let layers = sizes
+        .windows(2)
+        .map(|w| (vec![0.001f32; w[0] * w[1]], vec![-0.1f32; w[1]]))
+        .collect();
+    let policy = PolicyFile {
+        meta,
+        layers,
+        obs_mean: vec![0.0; d],
+        obs_std: vec![1.0; d],
+    };
+    let (tx, src) = ChannelCommands::new();
+    let (sink, _rx) = LogSink::channel(500);
+    let mut cfg = RuntimeConfig::default();
+    cfg.safety.stand_up_s = 0.05;
+    let (mut rt, mut worker, _shared) =
+        runtime::build(DryRunDriver::new(), &policy, Box::new(src), cfg, Some(sink)).unwrap();
+    let t0 = Instant::now();
+    let mut k = 0u32;
+    let mut q = *rt.controller.q_des();
+    let mut run = |rt: &mut runtime::Runtime<DryRunDriver>,
+                   worker: &mut runtime::PolicyWorker,
+                   n: u32,
+                   q: &mut [f64; 12]| {
+        for _ in 0..n {
+            k += 1;
+            // The robot follows its targets exactly (a perfect PD), so no fault fires.
+            let cmd_q = rt.driver().last_cmd().map(|c| c.motor_cmd);
+            if let Some(m) = cmd_q {
+                for j in 0..12 {
+                    if m[j].kp > 0.0 {
+                        q[j] = m[j].q as f64;
+                    }
+                }
+            }
+            let s = state(k * 1000, q);
+            rt.driver_mut().inject(s);
+            COUNT.store(true, Ordering::SeqCst);
+            rt.tick_at(t0 + Duration::from_millis(k as u64));
+            if k % 10 == 0 {
+                worker.step();
+            }
+            COUNT.store(false, Ordering::SeqCst);
+        }
+    };
+    run(&mut rt, &mut worker, 20, &mut q);
+    tx.send(Command::Stand).unwrap();
+    run(&mut rt, &mut worker, 100, &mut q);
+    tx.send(Command::Walk).unwrap();
+    run(&mut rt, &mut worker, 1000, &mut q);
+    assert_eq!(rt.mode(), Mode::Policy);
+
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for i in 0..3 {
+        tx.send(Command::Velocity([0.3, 0.0, 0.1 * i as f64]))
+            .unwrap();
+        tx.send(Command::Height(0.28 - 0.01 * i as f64)).unwrap();
+        tx.send(Command::Clearance(0.08)).unwrap();
+        run(&mut rt, &mut worker, 1000, &mut q);
+    }
+    let after = ALLOCS.load(Ordering::SeqCst);
+    assert_eq!(rt.mode(), Mode::Policy, "no fault during the measurement");
+    assert!(rt.driver().stats().sent >= 4000);
+    assert_eq!(
+        after - before,
+        0,
+        "tick/policy step allocated {} times",
+        after - before
+    );
+}
