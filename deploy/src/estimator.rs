@@ -35,8 +35,10 @@ pub struct EstimatorConfig {
 impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
-            accel_noise: 2.0,
-            leg_noise: 0.1,
+            // Chosen on the simulated A1's open-loop trot (actor/tests/robot_estimator.rs):
+            // the leg measurement is the noisier one (impacts, slip at touchdown).
+            accel_noise: 0.5,
+            leg_noise: 0.3,
             contact_threshold: 20.0,
             gravity: 9.81,
         }
