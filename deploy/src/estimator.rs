@@ -167,7 +167,8 @@ impl Estimator {
         let mut stance = 0u8;
         let mut z_sum = 0.0;
         for leg in 0..NUM_LEGS {
-            if !(inp.foot_force[leg] > c.contact_threshold) {
+            let loaded = inp.foot_force[leg] > c.contact_threshold; // false for NaN
+            if !loaded {
                 continue;
             }
             let ql = [inp.q[3 * leg], inp.q[3 * leg + 1], inp.q[3 * leg + 2]];

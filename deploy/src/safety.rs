@@ -409,7 +409,7 @@ impl Safety {
         if !inp.state_finite {
             return Some(Fault::NonFinite(NonFiniteIn::State));
         }
-        if !inp.q_des.iter().all(|v| v.is_finite()) || !(inp.kp.is_finite() && inp.kd.is_finite()) {
+        if !(inp.q_des.iter().all(|v| v.is_finite()) && inp.kp.is_finite() && inp.kd.is_finite()) {
             return Some(Fault::NonFinite(NonFiniteIn::Targets));
         }
         let (roll, pitch) = inp.roll_pitch;
@@ -441,7 +441,8 @@ impl Safety {
                 worst = (j, tau);
             }
         }
-        if !(worst.1.abs() <= c.torque_limit + c.torque_margin) {
+        let within = worst.1.abs() <= c.torque_limit + c.torque_margin; // false for NaN
+        if !within {
             self.torque_streak += 1;
             if self.torque_streak >= c.torque_streak {
                 return Some(Fault::Torque {
