@@ -100,8 +100,10 @@ fn fast_cfg() -> RuntimeConfig {
 fn stand_up_run_policy_and_change_height() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut cfg = RuntimeConfig::default();
-    cfg.safety.state_timeout_s = 0.1; // not under test here; see fault_cfg
-    cfg.safety.policy_timeout_periods = 10.0;
+    // Timeouts are not under test here (see fault_cfg); a loaded 2-core CI box can
+    // deschedule a thread for well over 100 ms, so give this walk-through ample slack.
+    cfg.safety.state_timeout_s = 0.5;
+    cfg.safety.policy_timeout_periods = 50.0;
     let rig = Rig::start(cfg);
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(rig.shared.status().mode, Mode::Passive);
