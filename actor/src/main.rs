@@ -1,1 +1,127 @@
-fn main() {}
+//! `actor`: one cpgrl actor process (see `actor::worker`).
+//!
+//! ```text
+//! actor --connect tcp/127.0.0.1:7447 --run <run_id> --id <u32> [--envs N] [--threads T]
+//!       [--seed S] [--lease-ms 3000] [--tls-ca ca.pem --tls-cert c.pem --tls-key k.pem]
+//!       [--trust-key <hex public key>]… [--max-chunks K]
+//! ```
+//! Needs no config file: the environment comes from the learner's run spec. Retries forever
+//! while the router or the learner is away. Exits cleanly on SIGINT / SIGTERM.
+
+use actor::worker::{self, WorkerArgs};
+use anyhow::{Context, Result};
+use clap::Parser;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Command line of an actor (shared with `learner actor`).
+#[derive(Debug, Parser)]
+#[command(
+    name = "actor",
+    about = "cpgrl actor: streams rollouts to the learner over zenoh"
+)]
+struct Cli {
+    /// Router endpoint(s), e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long, required = true)]
+    connect: Vec<String>,
+    /// Run id.
+    #[arg(long)]
+    run: String,
+    /// Actor id (unique per run).
+    #[arg(long)]
+    id: u32,
+    /// Environments (default: the run spec's envs_per_actor).
+    #[arg(long)]
+    envs: Option<usize>,
+    /// Environment threads (default: the run spec's threads_per_actor).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Environment seed (default: from the run seed, the id and the incarnation).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// zenoh link lease (ms).
+    #[arg(long, default_value_t = broker::session::DEFAULT_LEASE_MS)]
+    lease_ms: u64,
+    /// TLS CA certificate (with --tls-cert and --tls-key: connect over mTLS).
+    #[arg(long, requires_all = ["tls_cert", "tls_key"])]
+    tls_ca: Option<PathBuf>,
+    /// TLS client certificate.
+    #[arg(long)]
+    tls_cert: Option<PathBuf>,
+    /// TLS client key.
+    #[arg(long)]
+    tls_key: Option<PathBuf>,
+    /// Trusted policy-signing public key (hex; repeatable). Without any, unsigned policies
+    /// are accepted.
+    #[arg(long)]
+    trust_key: Vec<String>,
+    /// Stop after this many chunks.
+    #[arg(long)]
+    max_chunks: Option<u64>,
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let tls = match (cli.tls_ca, cli.tls_cert, cli.tls_key) {
+        (Some(root_ca), Some(cert), Some(key)) => Some(broker::TlsFiles { root_ca, cert, key }),
+        _ => None,
+    };
+    let trusted_keys = cli
+        .trust_key
+        .iter()
+        .map(|k| broker::signing::public_key_from_hex(k))
+        .collect::<Result<Vec<_>, _>>()
+        .context("--trust-key")?;
+    let args = WorkerArgs {
+        connect: cli.connect,
+        run: cli.run,
+        id: cli.id,
+        envs: cli.envs,
+        threads: cli.threads,
+        seed: cli.seed,
+        lease_ms: cli.lease_ms,
+        tls,
+        trusted_keys,
+        max_chunks: cli.max_chunks,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    install_stop(stop.clone())?;
+    let stats = worker::run(&args, stop.clone()).context("actor")?;
+    eprintln!("{}", serde_json::to_string(&stats)?);
+    Ok(())
+}
+
+/// SIGINT / SIGTERM set `stop` (a tokio signal thread; the worker checks it between steps).
+fn install_stop(stop: Arc<AtomicBool>) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            rt.block_on(async move {
+                use tokio::signal::unix::{signal, SignalKind};
+                let (Ok(mut term), Ok(mut int)) = (
+                    signal(SignalKind::terminate()),
+                    signal(SignalKind::interrupt()),
+                ) else {
+                    return;
+                };
+                tokio::select! {
+                    _ = term.recv() => {},
+                    _ = int.recv() => {},
+                }
+                stop.store(true, Ordering::Relaxed);
+            })
+        })?;
+    Ok(())
+}

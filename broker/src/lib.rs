@@ -1,11 +1,12 @@
 //! cpgrl's wire: zenoh key expressions ([`keys`]), versioned binary messages with bounded,
 //! total codecs ([`msg`]), and zenoh session / router configuration with the traffic classes
 //! the cluster uses ([`session`]). The `broker` binary is a zenoh router built on the same
-//! pinned zenoh.
+//! pinned zenoh. [`signing`] signs and verifies policy files (Ed25519).
 
 pub mod keys;
 pub mod msg;
 pub mod session;
+pub mod signing;
 
 pub use keys::{validate_id, KeyError, RunKeys};
 pub use msg::{

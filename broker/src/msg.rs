@@ -5,7 +5,7 @@
 //! | offset | size | field | notes |
 //! |---:|---:|---|---|
 //! | 0 | 4 | magic | `b"CPGR"` |
-//! | 4 | 2 | format version | [`FORMAT_VERSION`] (= 1); any other value is rejected |
+//! | 4 | 2 | format version | [`FORMAT_VERSION`] (= 2); any other value is rejected |
 //! | 6 | 2 | kind | [`Kind`] as u16 |
 //! | 8 | 8 | run id hash | [`RunHash::of`]: first 8 bytes (LE) of SHA-256(run id UTF-8) |
 //! | 16 | 4 | sender id | actor id for actors; 0 for the learner by convention |
@@ -24,8 +24,12 @@
 //! # Payloads (little-endian; f32 arrays are IEEE-754 binary32, time-major)
 //!
 //! - [`RunSpec`]: `u8` encoding (1 = JSON, 2 = TOML), then UTF-8 text to the end. Opaque here.
-//! - [`Policy`]: `[u8; 64]` Ed25519 signature, `[u8; 32]` signer key id, then the policy file
-//!   (`*.safetensors`, non-empty) to the end. Opaque here; deploy verifies.
+//! - [`Policy`]: `[u8; 64]` Ed25519 signature, `[u8; 32]` signer key id, `u32` A, `f32[A]`
+//!   action std (exploration noise of the actors; A = 0: none), then the policy file
+//!   (`*.safetensors`, non-empty) to the end. The signature covers the file bytes only
+//!   ([`crate::signing`]); the std is not part of what deploy runs. Format 1 had no std
+//!   section (the policy file holds no std tensor, actors need it to explore): format 2 added it,
+//!   and a format-1 message is rejected as [`RejectReason::WrongVersion`].
 //! - [`TrajectoryChunk`]: seven `u32` counts `T, N, obs_dim, act_dim, R, K, E`, then
 //!   `obs f32[T·N·obs_dim]`, `actions f32[T·N·act_dim]`, `log_probs f32[T·N]`,
 //!   `values f32[T·N]`, `rewards f32[T·N]`, `reward_term_sums f32[R]`, `flags u8[T·N]`,
@@ -54,7 +58,7 @@ use thiserror::Error;
 /// First four bytes of every message.
 pub const MAGIC: [u8; 4] = *b"CPGR";
 /// The only format version this build reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// Size of the fixed header in bytes.
 pub const HEADER_LEN: usize = 52;
 /// Byte offset of the checksum inside the header.
@@ -689,13 +693,17 @@ impl Payload for RunSpec {
     }
 }
 
-/// A policy file with its signature (verified by deploy, opaque here).
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// A policy file with its signature (verified by deploy, opaque here) and the actors'
+/// exploration std.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Policy {
-    /// Ed25519 signature over the policy file bytes.
+    /// Ed25519 signature over the policy file bytes (all zero: unsigned).
     pub signature: [u8; 64],
     /// Opaque id of the signing key (e.g. the Ed25519 public key itself).
     pub signer_key_id: [u8; 32],
+    /// Per-action std of the Gaussian exploration noise, `[A]` (A ≤ `max_act_dim`; every
+    /// value finite and > 0). Empty for policies that are not meant for exploration (deploy).
+    pub action_std: Vec<f32>,
     /// The `*.safetensors` policy file (non-empty).
     pub file: Vec<u8>,
 }
@@ -703,9 +711,19 @@ pub struct Policy {
 impl Payload for Policy {
     const KIND: Kind = Kind::Policy;
     fn encoded_len(&self) -> usize {
-        64 + 32 + self.file.len()
+        64 + 32 + 4 + 4 * self.action_std.len() + self.file.len()
     }
-    fn validate(&self, _: &Limits) -> Result<(), DecodeError> {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        if self.action_std.len() > limits.max_act_dim as usize {
+            return Err(bad_shape(
+                "policy.action_std",
+                format!("{} > {}", self.action_std.len(), limits.max_act_dim),
+            ));
+        }
+        check_finite("policy.action_std", &self.action_std)?;
+        if let Some(i) = self.action_std.iter().position(|s| *s <= 0.0) {
+            return Err(bad_shape("policy.action_std", format!("not > 0 at {i}")));
+        }
         if self.file.is_empty() {
             return Err(bad_shape("policy.file", "empty"));
         }
@@ -714,12 +732,25 @@ impl Payload for Policy {
     fn write(&self, out: &mut Vec<u8>) {
         out.extend_from_slice(&self.signature);
         out.extend_from_slice(&self.signer_key_id);
+        put_u32(out, self.action_std.len() as u32);
+        put_f32s(out, &self.action_std);
         out.extend_from_slice(&self.file);
     }
     fn read(r: &mut Reader<'_>, limits: &Limits) -> Result<Self, DecodeError> {
+        let signature = r.array("policy.signature")?;
+        let signer_key_id = r.array("policy.signer_key_id")?;
+        let a = r.u32("policy.action_std_len")?;
+        if a > limits.max_act_dim {
+            return Err(bad_shape(
+                "policy.action_std",
+                format!("{a} > {}", limits.max_act_dim),
+            ));
+        }
+        let action_std = r.f32s("policy.action_std", a as usize)?;
         let p = Policy {
-            signature: r.array("policy.signature")?,
-            signer_key_id: r.array("policy.signer_key_id")?,
+            signature,
+            signer_key_id,
+            action_std,
             file: r.rest().to_vec(),
         };
         p.validate(limits)?;

@@ -73,6 +73,7 @@ fn samples() -> Vec<(Kind, Vec<u8>)> {
                 &Policy {
                     signature: [7; 64],
                     signer_key_id: [9; 32],
+                    action_std: vec![0.5; 12],
                     file: b"safetensors bytes".to_vec(),
                 },
             )
@@ -140,7 +141,7 @@ fn header_layout_is_as_documented() {
         .unwrap();
     assert_eq!(bytes.len(), HEADER_LEN + 2);
     assert_eq!(&bytes[0..4], b"CPGR");
-    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), 1);
+    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), 2);
     assert_eq!(
         u16::from_le_bytes([bytes[6], bytes[7]]),
         Kind::Metrics as u16
@@ -331,7 +332,7 @@ proptest! {
     fn prop_policy_round_trip(m in meta_strategy(), sig in proptest::collection::vec(any::<u8>(), 64),
                               key in proptest::collection::vec(any::<u8>(), 32),
                               file in proptest::collection::vec(any::<u8>(), 1..2000)) {
-        let p = Policy { signature: sig.try_into().unwrap(), signer_key_id: key.try_into().unwrap(), file };
+        let p = Policy { signature: sig.try_into().unwrap(), signer_key_id: key.try_into().unwrap(), action_std: vec![0.25; 12], file };
         round_trip(&m, &p);
     }
 
@@ -522,7 +523,7 @@ fn wrong_magic_version_run_and_kind() {
     b[0..4].copy_from_slice(b"CPGX");
     reseal(&mut b);
     assert_eq!(reject(&c, &b, &counters), RejectReason::BadMagic);
-    for v in [0u16, 2, u16::MAX] {
+    for v in [0u16, 1, u16::MAX] {
         let mut b = bytes.clone();
         b[4..6].copy_from_slice(&v.to_le_bytes());
         reseal(&mut b);
@@ -720,12 +721,14 @@ fn inconsistent_shapes_are_rejected() {
     let empty_policy = Policy {
         signature: [0; 64],
         signer_key_id: [0; 32],
+        action_std: vec![],
         file: vec![],
     };
     assert!(c.encode_to_vec(&meta(), &empty_policy).is_err());
     let pol = samples()[1].1.clone();
-    let mut b = pol[..HEADER_LEN + 96].to_vec();
-    b[44..48].copy_from_slice(&96u32.to_le_bytes());
+    // signature, key id, std count and 12 stds, no file
+    let mut b = pol[..HEADER_LEN + 148].to_vec();
+    b[44..48].copy_from_slice(&148u32.to_le_bytes());
     reseal(&mut b);
     expect_shape(&b, "empty policy file");
     // fixed-size kinds: a short but self-consistent credit is truncated

@@ -107,6 +107,7 @@ async fn policy_latest_queryable_answers_a_late_joiner() {
         let policy = Policy {
             signature: [1; 64],
             signer_key_id: [2; 32],
+            action_std: vec![1.0; 12],
             file: vec![42; 100_000],
         };
         let latest = outbox.encode_to_vec(12, &policy).unwrap();

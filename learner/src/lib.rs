@@ -10,9 +10,19 @@
 //! - [`normalizer`]: running observation normalization;
 //! - [`checkpoint`]: atomic, bit-exact save and resume of the whole learner;
 //! - [`ops`]: fused candle kernels for the hot path (ELU and its backward);
+//! - [`cluster`]: the distributed learner (`learner serve`): actors over zenoh, credits,
+//!   staleness, liveliness, signed policy broadcast;
+//! - [`cluster_config`]: `configs/cluster/cluster.toml`, the multi-machine launch file;
+//! - [`eval`]: policy evaluation in the rapier A1 (velocities, gait, CoT, MCAP, plots);
+//! - [`local`]: the single-node test mode (`learner local`): in-process router + actor
+//!   processes;
 //! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
 
 pub mod checkpoint;
+pub mod cluster;
+pub mod cluster_config;
+pub mod eval;
+pub mod local;
 pub mod metrics;
 pub mod model;
 pub mod normalizer;

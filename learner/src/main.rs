@@ -1,11 +1,22 @@
-//! `learner`: trains CPG-RL policies. `learner train --config configs/train/forward.toml`
-//! runs the single-node mode (environments on this machine's cores, progress bar, metrics,
-//! checkpoints, the final policy file).
+//! `learner`: trains CPG-RL policies.
+//!
+//! - `learner local --config configs/train/forward.toml [--actors 2]`: the single-node test
+//!   mode — router in-process, actor processes over zenoh on 127.0.0.1, progress bar,
+//!   metrics, checkpoints, the final policy file;
+//! - `learner serve --config <file> [--listen <ep> | --connect <router>] [--resume]`: the
+//!   distributed learner (actors on other machines);
+//! - `learner train --config <file>`: everything in this process, no zenoh (the fallback);
+//! - `learner actor …`: an actor process (the `actor` binary's code), used when no `actor`
+//!   binary sits next to this one;
+//! - `learner pubkey --key <file>`: the public key of a policy-signing key.
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use learner::cluster::ServeOptions;
 use learner::runner::{Runner, TrainConfig};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
@@ -46,6 +57,207 @@ enum Cmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// Single-node test mode: router in-process + actor processes over zenoh.
+    Local {
+        #[command(flatten)]
+        common: Common,
+        /// Actor processes.
+        #[arg(long, default_value_t = 2)]
+        actors: u32,
+    },
+    /// Distributed learner: publish the spec and policies, consume remote trajectories.
+    Serve {
+        #[command(flatten)]
+        common: Common,
+        /// Host the router in-process, listening on this endpoint (default
+        /// tcp/127.0.0.1:7447 unless --connect is given).
+        #[arg(long, conflicts_with = "connect")]
+        listen: Vec<String>,
+        /// Connect to this router instead (repeatable).
+        #[arg(long)]
+        connect: Vec<String>,
+        /// Default environments per actor announced in the run spec.
+        #[arg(long)]
+        envs_per_actor: Option<usize>,
+        /// Default threads per actor announced in the run spec.
+        #[arg(long)]
+        actor_threads: Option<usize>,
+    },
+    /// An actor process (same as the `actor` binary).
+    #[command(hide = true)]
+    Actor {
+        /// Router endpoint(s).
+        #[arg(long, required = true)]
+        connect: Vec<String>,
+        /// Run id.
+        #[arg(long)]
+        run: String,
+        /// Actor id.
+        #[arg(long)]
+        id: u32,
+        /// Environments.
+        #[arg(long)]
+        envs: Option<usize>,
+        /// Threads.
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Print the public key (hex) of a policy-signing key file.
+    Pubkey {
+        /// Key file (64 hex digits).
+        #[arg(long)]
+        key: PathBuf,
+    },
+}
+
+/// Options shared by `local` and `serve`.
+#[derive(clap::Args)]
+struct Common {
+    /// Run config (TOML).
+    #[arg(long, default_value = "configs/train/forward.toml")]
+    config: PathBuf,
+    /// Cluster file (configs/cluster/cluster.toml): run id, lag, credits, lease, signing key,
+    /// checkpoint dir; flags below override it.
+    #[arg(long)]
+    cluster: Option<PathBuf>,
+    /// Resume from the run directory's checkpoint (policy versions stay monotonic).
+    #[arg(long)]
+    resume: bool,
+    /// Run id (key namespace; default: the cluster file's, else the config's name).
+    #[arg(long)]
+    run: Option<String>,
+    /// Override the iteration count.
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Override the wall-clock limit (minutes).
+    #[arg(long)]
+    minutes: Option<f64>,
+    /// Override the batch width (environments per iteration).
+    #[arg(long)]
+    envs: Option<usize>,
+    /// Override the output directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override the run seed (environments and PPO).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Drop chunks older than this many policy versions.
+    #[arg(long)]
+    max_policy_lag: Option<u64>,
+    /// Chunks each actor may have outstanding.
+    #[arg(long)]
+    credit_window: Option<u64>,
+    /// zenoh link lease (ms).
+    #[arg(long)]
+    lease_ms: Option<u64>,
+    /// Sign policies with this Ed25519 key file (64 hex digits).
+    #[arg(long)]
+    sign_key: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl Common {
+    fn options(&self) -> Result<ServeOptions> {
+        let path = actor::resolve_path(&self.config);
+        let mut cfg =
+            TrainConfig::from_file(&path).with_context(|| format!("loading {}", path.display()))?;
+        let cluster = match &self.cluster {
+            Some(p) => Some(
+                learner::cluster_config::ClusterConfig::from_file(&actor::resolve_path(p))
+                    .with_context(|| format!("loading {}", p.display()))?,
+            ),
+            None => None,
+        };
+        if let Some(i) = self.iterations {
+            cfg.max_iterations = i;
+        }
+        if let Some(m) = self.minutes {
+            cfg.max_minutes = m;
+        }
+        if let Some(n) = self.envs {
+            cfg.num_envs = n;
+        }
+        if let Some(c) = &cluster {
+            cfg.out_dir = Some(c.checkpoint.dir.clone());
+            cfg.save_interval = c.checkpoint.interval;
+        }
+        if let Some(o) = &self.out {
+            cfg.out_dir = Some(o.clone());
+        }
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+            cfg.ppo.seed = s;
+        }
+        cfg.validate()?;
+        let mut o = ServeOptions::new(cfg);
+        if let Some(c) = &cluster {
+            c.apply(&mut o);
+        }
+        if let Some(r) = &self.run {
+            o.run_id = r.clone();
+        }
+        if let Some(v) = self.max_policy_lag {
+            o.max_policy_lag = v;
+        }
+        if let Some(v) = self.credit_window {
+            o.credit_window = v;
+        }
+        if let Some(v) = self.lease_ms {
+            o.lease_ms = v;
+        }
+        if let Some(k) = &self.sign_key {
+            o.signing_key = Some(k.clone());
+        }
+        o.resume = self.resume;
+        o.progress = !self.quiet;
+        o.stop = stop_on_signals()?;
+        Ok(o)
+    }
+}
+
+/// SIGINT / SIGTERM → finish the current iteration, checkpoint, write the final policy.
+fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let s = stop.clone();
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            rt.block_on(async move {
+                use tokio::signal::unix::{signal, SignalKind};
+                let (Ok(mut term), Ok(mut int)) = (
+                    signal(SignalKind::terminate()),
+                    signal(SignalKind::interrupt()),
+                ) else {
+                    return;
+                };
+                tokio::select! {
+                    _ = term.recv() => {},
+                    _ = int.recv() => {},
+                }
+                s.store(true, Ordering::Relaxed);
+            })
+        })?;
+    Ok(stop)
+}
+
+fn report(o: &learner::cluster::ServeOutcome) {
+    let last = o.history.last();
+    println!(
+        "{}",
+        serde_json::json!({
+            "policy": o.policy_path.display().to_string(),
+            "iterations": o.status.iteration,
+            "policy_version": o.status.policy_version,
+            "wall_s": (o.wall_s * 10.0).round() / 10.0,
+            "mean_return": last.map_or(f64::NAN, |m| m.mean_return),
+            "counters": o.status.counters,
+        })
+    );
 }
 
 fn main() -> Result<()> {
@@ -53,6 +265,7 @@ fn main() -> Result<()> {
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
         .init();
     match Cli::parse().cmd {
@@ -105,6 +318,69 @@ fn main() -> Result<()> {
                 last.map_or(f64::NAN, |m| m.mean_return),
                 last.map_or(f64::NAN, |m| m.vx_error)
             );
+        }
+        Cmd::Local { common, actors } => {
+            let o = common.options()?;
+            eprintln!(
+                "single-node mode: {} actor processes × {} envs, batch {} envs × {} steps → {}",
+                actors,
+                (o.cfg.num_envs / actors.max(1) as usize).max(1),
+                o.cfg.num_envs,
+                o.cfg.num_steps_per_env,
+                o.cfg.out_dir().display()
+            );
+            let outcome = learner::local::run_local(o, actors)?;
+            report(&outcome);
+        }
+        Cmd::Serve {
+            common,
+            listen,
+            connect,
+            envs_per_actor,
+            actor_threads,
+        } => {
+            let mut o = common.options()?;
+            if !connect.is_empty() {
+                o.connect = connect;
+                o.listen.clear();
+            } else if !listen.is_empty() {
+                o.listen = listen;
+                o.connect.clear();
+            }
+            if let Some(n) = envs_per_actor {
+                o.envs_per_actor = n;
+            }
+            if let Some(t) = actor_threads {
+                o.threads_per_actor = t;
+            }
+            let outcome = learner::cluster::serve(o)?;
+            report(&outcome);
+        }
+        Cmd::Actor {
+            connect,
+            run,
+            id,
+            envs,
+            threads,
+        } => {
+            let args = actor::worker::WorkerArgs {
+                connect,
+                run,
+                id,
+                envs,
+                threads,
+                seed: None,
+                lease_ms: broker::session::DEFAULT_LEASE_MS,
+                tls: None,
+                trusted_keys: vec![],
+                max_chunks: None,
+            };
+            let stats = actor::worker::run(&args, stop_on_signals()?)?;
+            eprintln!("{}", serde_json::to_string(&stats)?);
+        }
+        Cmd::Pubkey { key } => {
+            let s = broker::signing::PolicySigner::from_file(&key)?;
+            println!("{}", broker::signing::to_hex(&s.public_key()));
         }
     }
     Ok(())

@@ -194,6 +194,55 @@ impl Drop for MetricsLog {
     }
 }
 
+/// Read back a `metrics.csv` written by [`MetricsLog`] (for re-plotting the training
+/// curve); unknown columns are kept as reward terms when they start with `term_`.
+pub fn read_csv(path: &Path) -> Result<Vec<IterationMetrics>, MetricsError> {
+    let text = std::fs::read_to_string(path)?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let bad = |m: String| MetricsError::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, m));
+    let mut out = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let vals: Vec<&str> = line.split(',').collect();
+        if vals.len() != header.len() {
+            return Err(bad(format!("{}: row {} has {} columns, header {}", path.display(), k + 2, vals.len(), header.len())));
+        }
+        let mut m = IterationMetrics::default();
+        for (h, v) in header.iter().zip(&vals) {
+            let x: f64 = v.parse().map_err(|_| bad(format!("{}: row {}: `{v}` is not a number", path.display(), k + 2)))?;
+            match *h {
+                "iteration" => m.iteration = x as u64,
+                "policy_version" => m.policy_version = x as u64,
+                "env_steps" => m.env_steps = x as u64,
+                "wall_s" => m.wall_s = x,
+                "mean_return" => m.mean_return = x,
+                "mean_episode_s" => m.mean_episode_s = x,
+                "fall_rate" => m.fall_rate = x,
+                "episodes" => m.episodes = x as u64,
+                "mean_reward" => m.mean_reward = x,
+                "vx_error" => m.vx_error = x,
+                "kl" => m.kl = x,
+                "learning_rate" => m.learning_rate = x,
+                "entropy" => m.entropy = x,
+                "action_std" => m.action_std = x,
+                "value_loss" => m.value_loss = x,
+                "surrogate_loss" => m.surrogate_loss = x,
+                "collect_samples_per_s" => m.collect_samples_per_s = x,
+                "update_samples_per_s" => m.update_samples_per_s = x,
+                "collect_s" => m.collect_s = x,
+                "update_s" => m.update_s = x,
+                other => {
+                    if let Some(t) = other.strip_prefix("term_") {
+                        m.terms.insert(t.to_string(), x);
+                    }
+                }
+            }
+        }
+        out.push(m);
+    }
+    Ok(out)
+}
+
 fn finite_range(v: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for x in v.filter(|x| x.is_finite()) {

@@ -32,6 +32,10 @@ pub struct ModelConfig {
     pub critic_hidden_dims: Vec<usize>,
     /// Initial action std.
     pub init_noise_std: f64,
+    /// Scale of the actor's output-layer initial weights (1.0 = PyTorch's default
+    /// init, as rsl_rl). A small value (0.01) starts the policy at the action-space
+    /// centre everywhere: for CPG-RL that is μ 1.5, ω 2.25 Hz, ψ 0, an open-loop trot.
+    pub init_actor_output_scale: f64,
 }
 
 impl Default for ModelConfig {
@@ -40,6 +44,7 @@ impl Default for ModelConfig {
             actor_hidden_dims: vec![512, 256, 128],
             critic_hidden_dims: vec![512, 256, 128],
             init_noise_std: 1.0,
+            init_actor_output_scale: 1.0,
         }
     }
 }
@@ -138,6 +143,13 @@ impl ActorCritic {
             s
         };
         let actor = Network::new(&sizes(&cfg.actor_hidden_dims, num_actions), rng, dtype, dev)?;
+        if cfg.init_actor_output_scale != 1.0 {
+            let out = actor.layers.last().expect("at least one layer");
+            out.weight
+                .set(&(out.weight.as_tensor() * cfg.init_actor_output_scale)?)?;
+            out.bias
+                .set(&(out.bias.as_tensor() * cfg.init_actor_output_scale)?)?;
+        }
         let critic = Network::new(&sizes(&cfg.critic_hidden_dims, 1), rng, dtype, dev)?;
         let std =
             Var::from_tensor(&(Tensor::ones(num_actions, dtype, dev)? * cfg.init_noise_std)?)?;

@@ -1,0 +1,159 @@
+//! Ed25519 signatures of policy files (the [`crate::msg::Policy`] `signature` /
+//! `signer_key_id` fields).
+//!
+//! - The signature covers exactly the policy file bytes (`Policy::file`), so deploy verifies
+//!   what it will load; the actors' exploration std is not signed (it never reaches a robot,
+//!   and who may publish policies at all is the router ACL's job).
+//! - `signer_key_id` is the 32-byte Ed25519 public key of the signer.
+//! - Unsigned policies carry an all-zero signature and key id ([`UNSIGNED`]).
+//! - A signing key file holds the 32-byte secret seed as 64 hex digits (whitespace ignored),
+//!   e.g. `od -An -tx1 -N32 /dev/urandom | tr -d ' \n' > policy-signing.key`; never commit it.
+//!   The public key (what deploy trusts) is printed by `learner pubkey --key <file>`.
+
+use std::path::{Path, PathBuf};
+
+use ed25519_dalek::{Signature, Signer as _, SigningKey, Verifier as _, VerifyingKey};
+use thiserror::Error;
+
+use crate::msg::Policy;
+
+/// Signature and key id of an unsigned policy.
+pub const UNSIGNED: ([u8; 64], [u8; 32]) = ([0; 64], [0; 32]);
+
+/// Key loading or verification failure.
+#[derive(Debug, Error)]
+pub enum SigningError {
+    /// The key file could not be read.
+    #[error("reading key {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not 64 hex digits.
+    #[error("key is not 32 bytes of hex: {0}")]
+    BadKey(String),
+    /// The policy is unsigned.
+    #[error("policy is unsigned")]
+    Unsigned,
+    /// Signed by a key we do not trust.
+    #[error("policy signed by an untrusted key {0}")]
+    UntrustedKey(String),
+    /// The signature does not match the file.
+    #[error("bad policy signature")]
+    BadSignature,
+}
+
+fn hex32(s: &str) -> Result<[u8; 32], SigningError> {
+    let h: String = s.chars().filter(|c| !c.is_whitespace()).collect();
+    if h.len() != 64 || !h.is_ascii() {
+        return Err(SigningError::BadKey(format!("{} hex digits", h.len())));
+    }
+    let mut out = [0u8; 32];
+    for (i, b) in out.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&h[2 * i..2 * i + 2], 16)
+            .map_err(|e| SigningError::BadKey(e.to_string()))?;
+    }
+    Ok(out)
+}
+
+/// Lowercase hex of bytes.
+pub fn to_hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+/// A policy signer (the learner's Ed25519 key).
+#[derive(Debug, Clone)]
+pub struct PolicySigner {
+    key: SigningKey,
+}
+
+impl PolicySigner {
+    /// From the 32-byte secret seed.
+    pub fn from_seed(seed: [u8; 32]) -> Self {
+        Self {
+            key: SigningKey::from_bytes(&seed),
+        }
+    }
+
+    /// From 64 hex digits.
+    pub fn from_hex(s: &str) -> Result<Self, SigningError> {
+        Ok(Self::from_seed(hex32(s)?))
+    }
+
+    /// From a key file (64 hex digits).
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, SigningError> {
+        let path = path.as_ref();
+        let s = std::fs::read_to_string(path).map_err(|source| SigningError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_hex(&s)
+    }
+
+    /// The public key (= the `signer_key_id` of every policy it signs).
+    pub fn public_key(&self) -> [u8; 32] {
+        self.key.verifying_key().to_bytes()
+    }
+
+    /// `(signature, signer_key_id)` for a policy file.
+    pub fn sign(&self, file: &[u8]) -> ([u8; 64], [u8; 32]) {
+        (self.key.sign(file).to_bytes(), self.public_key())
+    }
+}
+
+/// A public key from 64 hex digits.
+pub fn public_key_from_hex(s: &str) -> Result<[u8; 32], SigningError> {
+    hex32(s)
+}
+
+/// Check that `policy` is signed by one of `trusted` public keys.
+pub fn verify(policy: &Policy, trusted: &[[u8; 32]]) -> Result<(), SigningError> {
+    if (policy.signature, policy.signer_key_id) == UNSIGNED {
+        return Err(SigningError::Unsigned);
+    }
+    if !trusted.contains(&policy.signer_key_id) {
+        return Err(SigningError::UntrustedKey(to_hex(&policy.signer_key_id)));
+    }
+    let vk = VerifyingKey::from_bytes(&policy.signer_key_id)
+        .map_err(|_| SigningError::UntrustedKey(to_hex(&policy.signer_key_id)))?;
+    vk.verify(&policy.file, &Signature::from_bytes(&policy.signature))
+        .map_err(|_| SigningError::BadSignature)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sign_verify_and_tamper() {
+        let s = PolicySigner::from_hex(&"07".repeat(32)).unwrap();
+        let file = b"policy bytes".to_vec();
+        let (signature, signer_key_id) = s.sign(&file);
+        let mut p = Policy {
+            signature,
+            signer_key_id,
+            action_std: vec![1.0],
+            file,
+        };
+        verify(&p, &[s.public_key()]).unwrap();
+        assert!(matches!(
+            verify(&p, &[[1; 32]]),
+            Err(SigningError::UntrustedKey(_))
+        ));
+        p.file[0] ^= 1;
+        assert!(matches!(
+            verify(&p, &[s.public_key()]),
+            Err(SigningError::BadSignature)
+        ));
+        (p.signature, p.signer_key_id) = UNSIGNED;
+        assert!(matches!(
+            verify(&p, &[s.public_key()]),
+            Err(SigningError::Unsigned)
+        ));
+        assert!(PolicySigner::from_hex("abc").is_err());
+        assert!(PolicySigner::from_hex(&"zz".repeat(32)).is_err());
+    }
+}

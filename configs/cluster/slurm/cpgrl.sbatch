@@ -1,0 +1,43 @@
+#!/bin/bash
+# cpgrl on Slurm: router + learner on the first node, actors on the others.
+# sbatch --nodes=3 configs/cluster/slurm/cpgrl.sbatch
+# Checkpoints go to $RUN_DIR; on the time limit / preemption (USR1, 120 s before) the learner
+# gets SIGINT, writes its checkpoint and the job requeues with --resume.
+#SBATCH --job-name=cpgrl
+#SBATCH --nodes=3
+#SBATCH --ntasks-per-node=1
+#SBATCH --cpus-per-task=2
+#SBATCH --time=04:00:00
+#SBATCH --signal=B:USR1@120
+#SBATCH --requeue
+#SBATCH --output=cpgrl-%j.log
+set -euo pipefail
+
+BIN=${BIN:-$PWD/target/release}
+RUN_ID=${RUN_ID:-forward-cluster}
+RUN_DIR=${RUN_DIR:-$PWD/runs/$RUN_ID}
+ACTORS_PER_NODE=${ACTORS_PER_NODE:-2}
+mapfile -t NODES < <(scontrol show hostnames "$SLURM_JOB_NODELIST")
+HEAD=${NODES[0]}
+ENDPOINT="tcp/${HEAD}:7447"
+
+srun --nodes=1 --ntasks=1 -w "$HEAD" --overlap \
+  "$BIN/broker" --listen tcp/0.0.0.0:7447 --lease-ms 3000 &
+ROUTER=$!
+
+"$BIN/learner" serve --config configs/train/forward.toml --connect "$ENDPOINT" \
+  --run "$RUN_ID" --out "$RUN_DIR" --resume --quiet &
+LEARNER=$!
+trap 'kill -INT $LEARNER; wait $LEARNER; scontrol requeue $SLURM_JOB_ID' USR1
+
+id=0
+for node in "${NODES[@]:1}"; do
+  for k in $(seq 1 "$ACTORS_PER_NODE"); do
+    srun --nodes=1 --ntasks=1 -w "$node" --overlap \
+      "$BIN/actor" --connect "$ENDPOINT" --run "$RUN_ID" --id "$id" --threads 1 --lease-ms 3000 &
+    id=$((id + 1))
+  done
+done
+
+wait $LEARNER
+kill $ROUTER 2>/dev/null || true

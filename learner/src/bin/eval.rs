@@ -1,0 +1,279 @@
+//! `eval <policy.safetensors>`: run a policy in the rapier A1 for given commands, loads,
+//! h and g_c, seeds and durations; print a table and one JSON line per evaluation, and
+//! write `eval.json`, an MCAP episode (Foxglove), and the paper-style plots (Fig. 4 CPG
+//! states, Fig. 5 foot trajectories, Fig. 6 load sweep, the training curve).
+//!
+//! ```text
+//! cargo run --release -p learner --bin eval -- configs/policies/forward_full.safetensors \
+//!     --vx 0.5 --seeds 10 --duration 20 --loads 0:30:3 --out runs/eval/forward_full
+//! ```
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use learner::eval::{self, Change, EvalResult, EvalSpec, Param};
+use learner::runner::TrainConfig;
+use rayon::prelude::*;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "eval", about = "Evaluate a cpgrl policy in the rapier A1")]
+struct Cli {
+    /// Policy file (safetensors).
+    #[arg(required_unless_present = "zero_policy")]
+    policy: Option<PathBuf>,
+    /// Evaluate the zero-output CPG-RL network instead (mid-range setpoints μ 1.5,
+    /// ω 2.25 Hz, ψ 0: the open-loop baseline), with obs_full.
+    #[arg(long, conflicts_with = "policy")]
+    zero_policy: bool,
+    /// Training config whose `env` section to use (default: the built-in paper env).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Forward velocity command (m/s).
+    #[arg(long, default_value_t = 0.5)]
+    vx: f64,
+    /// Lateral velocity command (m/s).
+    #[arg(long, default_value_t = 0.0)]
+    vy: f64,
+    /// Yaw-rate command (rad/s).
+    #[arg(long, default_value_t = 0.0)]
+    wz: f64,
+    /// Several commands `vx,vy,wz;vx,vy,wz;…` (overrides --vx/--vy/--wz).
+    #[arg(long)]
+    commands: Option<String>,
+    /// Added trunk load (kg).
+    #[arg(long, default_value_t = 0.0)]
+    load: f64,
+    /// Load sweep `from:to:step` (kg), e.g. `0:30:3` (overrides --load).
+    #[arg(long)]
+    loads: Option<String>,
+    /// Body height h (m).
+    #[arg(long, default_value_t = 0.30)]
+    h: f64,
+    /// Swing clearance g_c (m).
+    #[arg(long = "g-c", default_value_t = 0.07)]
+    g_c: f64,
+    /// Change a parameter while walking: `t:h:value` or `t:g_c:value` (repeatable).
+    #[arg(long = "change")]
+    changes: Vec<String>,
+    /// Seeds (one robot each).
+    #[arg(long, default_value_t = 10)]
+    seeds: usize,
+    /// Base seed.
+    #[arg(long, default_value_t = 1000)]
+    seed: u64,
+    /// Episode duration (s).
+    #[arg(long, default_value_t = 20.0)]
+    duration: f64,
+    /// Start of the measurement window (s).
+    #[arg(long = "measure-from", default_value_t = 5.0)]
+    measure_from: f64,
+    /// Gaussian noise on the network output (exploration as in training; default 0).
+    #[arg(long = "action-std", default_value_t = 0.0)]
+    action_std: f64,
+    /// Keep the training randomization on.
+    #[arg(long)]
+    randomize: bool,
+    /// Output directory (default `runs/eval/<policy stem>`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Training metrics CSV for the training-curve plot (default: `metrics.csv` next to
+    /// the policy, if any).
+    #[arg(long)]
+    metrics: Option<PathBuf>,
+    /// Skip MCAP and plots.
+    #[arg(long)]
+    no_plots: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn parse_commands(s: &str) -> Result<Vec<[f64; 3]>> {
+    s.split(';')
+        .filter(|c| !c.trim().is_empty())
+        .map(|c| {
+            let v: Vec<f64> = c
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("command `{c}`"))?;
+            if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+                bail!("command `{c}` must be three finite numbers vx,vy,wz");
+            }
+            Ok([v[0], v[1], v[2]])
+        })
+        .collect()
+}
+
+fn parse_loads(s: &str) -> Result<Vec<f64>> {
+    let v: Vec<f64> = s
+        .split(':')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("loads `{s}`"))?;
+    if v.len() != 3 || !(v[2] > 0.0) || v[1] < v[0] || v[0] < 0.0 {
+        bail!("loads must be from:to:step with 0 ≤ from ≤ to and step > 0");
+    }
+    let n = ((v[1] - v[0]) / v[2] + 1e-9).floor() as usize;
+    Ok((0..=n).map(|k| v[0] + k as f64 * v[2]).collect())
+}
+
+fn parse_change(s: &str) -> Result<Change> {
+    let p: Vec<&str> = s.split(':').collect();
+    if p.len() != 3 {
+        bail!("change `{s}` must be t:h:value or t:g_c:value");
+    }
+    let param = match p[1] {
+        "h" => Param::H,
+        "g_c" | "gc" => Param::GC,
+        o => bail!("change `{s}`: unknown parameter `{o}` (h or g_c)"),
+    };
+    Ok(Change {
+        t_s: p[0].parse().with_context(|| format!("change `{s}`: time"))?,
+        param,
+        value: p[2].parse().with_context(|| format!("change `{s}`: value"))?,
+    })
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    if let Some(t) = cli.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("thread pool")?;
+    }
+    let policy_path = cli.policy.clone().unwrap_or_else(|| PathBuf::from("zero_policy"));
+    let policy = if cli.zero_policy {
+        let layout = actor::env::obs_layout(
+            deploy::obs::ObsSpace::Full,
+            actor::config::ActionSpaceKind::Cpg,
+        );
+        let meta = deploy::policy::PolicyMeta::a1(
+            deploy::policy::ActionSpace::Cpg,
+            layout.terms().to_vec(),
+        );
+        eval::zero_policy(meta, layout.dim())
+    } else {
+        deploy::policy::PolicyFile::load(&policy_path)
+            .with_context(|| format!("loading {}", policy_path.display()))?
+    };
+    let base = match &cli.config {
+        Some(p) => TrainConfig::from_file(p)?.env,
+        None => actor::config::EnvConfig::default(),
+    };
+    let commands = match &cli.commands {
+        Some(s) => parse_commands(s)?,
+        None => vec![[cli.vx, cli.vy, cli.wz]],
+    };
+    let loads = match &cli.loads {
+        Some(s) => parse_loads(s)?,
+        None => vec![cli.load],
+    };
+    let schedule = cli
+        .changes
+        .iter()
+        .map(|c| parse_change(c))
+        .collect::<Result<Vec<_>>>()?;
+    let mut specs = Vec::new();
+    for c in &commands {
+        for &l in &loads {
+            specs.push(EvalSpec {
+                command: *c,
+                load_kg: l,
+                h: Some(cli.h),
+                g_c: Some(cli.g_c),
+                seeds: cli.seeds,
+                seed: cli.seed,
+                duration_s: cli.duration,
+                measure_from_s: cli.measure_from,
+                schedule: schedule.clone(),
+                randomize: cli.randomize,
+                action_std: cli.action_std,
+                record: specs.is_empty() && !cli.no_plots,
+            });
+        }
+    }
+    // Fail fast on a policy/config mismatch before spinning up the workers.
+    eval::env_config_for(&policy, &base, &specs[0])?;
+    let out = cli.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs/eval").join(
+            policy_path
+                .file_stem()
+                .map_or("policy".into(), |s| s.to_string_lossy().to_string()),
+        )
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let bar = ProgressBar::new(specs.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} eval [{bar:30}] {pos}/{len} {elapsed} {msg}")
+            .expect("template"),
+    );
+    let results: Vec<(EvalResult, eval::Recording)> = specs
+        .par_iter()
+        .map(|s| {
+            let r = eval::evaluate(&policy, &base, s);
+            bar.inc(1);
+            r
+        })
+        .collect::<Result<_, _>>()?;
+    bar.finish_and_clear();
+    println!("{}", eval::table_header());
+    for (r, _) in &results {
+        println!("{}", eval::table_row(r));
+    }
+    for (r, _) in &results {
+        let mut v = serde_json::to_value(r)?;
+        if let Some(o) = v.as_object_mut() {
+            o.remove("per_seed");
+            o.insert("bench".into(), "eval".into());
+        }
+        println!("{v}");
+    }
+    let all: Vec<&EvalResult> = results.iter().map(|(r, _)| r).collect();
+    deploy::policy::write_atomic_bytes(
+        &out.join("eval.json"),
+        serde_json::to_string_pretty(&all)?.as_bytes(),
+    )?;
+    if !cli.no_plots {
+        let rec = &results[0].1;
+        eval::write_mcap(rec, &out.join("eval.mcap"))?;
+        let t_mid = (cli.measure_from + 5.0).min(cli.duration - 1.0).max(0.0);
+        let last = rec.frames.last().map_or(0.0, |f| f.t);
+        if last >= t_mid + 1.0 {
+            eval::plot_cpg(rec, t_mid, &out.join("fig4_cpg.png"))?;
+            eval::plot_foot_xz(rec, t_mid, 2.0, &out.join("fig5_foot_xz.png"))?;
+        } else {
+            eprintln!("robot 0 fell at {last:.2} s: no Fig. 4/5 plots");
+        }
+        if loads.len() > 1 {
+            for c in &commands {
+                let pts: Vec<(f64, f64, usize)> = all
+                    .iter()
+                    .filter(|r| r.spec.command == *c)
+                    .map(|r| (r.spec.load_kg, r.vx, r.falls))
+                    .collect();
+                let name = format!("vx* {:.2}", c[0]);
+                eval::plot_load_sweep(&[(name, pts)], c[0], &out.join("fig6_load.png"))?;
+            }
+        }
+        let metrics = cli.metrics.clone().or_else(|| {
+            let p = cli.policy.as_ref()?.parent()?.join("metrics.csv");
+            p.exists().then_some(p)
+        });
+        if let Some(m) = metrics {
+            let h = learner::metrics::read_csv(&m)?;
+            learner::metrics::plot_training_curve(&h, &out.join("training_curve.png"))?;
+        }
+    }
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
