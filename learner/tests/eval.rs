@@ -1,0 +1,206 @@
+//! The evaluation suite on the zero-output CPG-RL network (the open-loop trot at the
+//! action-space centre: μ 1.5, ω 2.25 Hz, ψ 0): velocities, gait figures against the
+//! oscillator's known period, on-the-fly h, determinism, and the MCAP / plot outputs.
+
+use actor::config::{ActionSpaceKind, EnvConfig};
+use actor::env::obs_layout;
+use deploy::obs::ObsSpace;
+use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
+use learner::eval::{self, Change, EvalSpec, Param};
+
+fn zero(obs: ObsSpace) -> PolicyFile {
+    let layout = obs_layout(obs, ActionSpaceKind::Cpg);
+    let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
+    eval::zero_policy(meta, layout.dim())
+}
+
+fn spec(seeds: usize, duration_s: f64) -> EvalSpec {
+    EvalSpec {
+        seeds,
+        duration_s,
+        measure_from_s: 3.0,
+        ..EvalSpec::default()
+    }
+}
+
+#[test]
+fn open_loop_trot_figures() {
+    let (r, rec) = eval::evaluate(
+        &zero(ObsSpace::Full),
+        &EnvConfig::default(),
+        &EvalSpec {
+            record: true,
+            ..spec(3, 10.0)
+        },
+    )
+    .expect("eval");
+    assert_eq!(r.falls, 0, "{r:#?}");
+    assert!(r.vx > 0.35 && r.vx < 0.7, "vx {}", r.vx);
+    assert!(r.vy.abs() < 0.15 && r.wz.abs() < 0.3, "{r:#?}");
+    // ω = 2.25 Hz → one touch-down per 1/2.25 s (contacts sampled at 100 Hz).
+    assert!((r.period - 1.0 / 2.25).abs() < 0.04, "period {}", r.period);
+    assert!(
+        r.duty_factor > 0.4 && r.duty_factor < 2.5,
+        "DF {}",
+        r.duty_factor
+    );
+    assert!(
+        r.body_height > 0.25 && r.body_height < 0.34,
+        "height {}",
+        r.body_height
+    );
+    assert!(
+        r.clearance > 0.02 && r.clearance < 0.1,
+        "clearance {}",
+        r.clearance
+    );
+    assert!(
+        r.cost_of_transport > 0.1 && r.cost_of_transport < 20.0,
+        "CoT {}",
+        r.cost_of_transport
+    );
+    // Recorded at the policy rate for the whole episode.
+    assert_eq!(rec.frames.len(), 1000);
+    // Desired feet follow the mapping: z = −h + g_c·sinθ in swing.
+    let f = &rec.frames[500];
+    for l in 0..4 {
+        let s = f.theta[l].sin();
+        let z = if s > 0.0 {
+            -f.h + f.g_c * s
+        } else {
+            -f.h + 0.01 * s
+        };
+        assert!(
+            (f.foot_des[l][2] - z).abs() < 0.011,
+            "leg {l}: {:?}",
+            f.foot_des[l]
+        );
+    }
+}
+
+#[test]
+fn body_height_follows_h_on_the_fly() {
+    let p = zero(ObsSpace::Medium);
+    let base = EnvConfig::default();
+    let (high, _) = eval::evaluate(&p, &base, &spec(2, 8.0)).expect("eval");
+    let lowered = EvalSpec {
+        schedule: vec![Change {
+            t_s: 1.0,
+            param: Param::H,
+            value: 0.22,
+        }],
+        ..spec(2, 8.0)
+    };
+    let (low, rec) = eval::evaluate(
+        &p,
+        &base,
+        &EvalSpec {
+            record: true,
+            ..lowered
+        },
+    )
+    .expect("eval");
+    assert_eq!(high.falls + low.falls, 0);
+    assert!(
+        high.body_height - low.body_height > 0.05,
+        "h 0.30 → {:.3} m, h 0.22 → {:.3} m",
+        high.body_height,
+        low.body_height
+    );
+    assert!(rec.frames[50].h > 0.29 && rec.frames[150].h < 0.23);
+}
+
+#[test]
+fn evaluation_is_deterministic() {
+    let p = zero(ObsSpace::Minimal);
+    let s = EvalSpec {
+        action_std: 0.05,
+        ..spec(2, 5.0)
+    };
+    let (a, _) = eval::evaluate(&p, &EnvConfig::default(), &s).expect("eval");
+    let (b, _) = eval::evaluate(&p, &EnvConfig::default(), &s).expect("eval");
+    assert_eq!(a.vx.to_bits(), b.vx.to_bits());
+    assert_eq!(a.period.to_bits(), b.period.to_bits());
+    let other = EvalSpec { seed: 7, ..s };
+    let (c, _) = eval::evaluate(&p, &EnvConfig::default(), &other).expect("eval");
+    assert_ne!(a.vx.to_bits(), c.vx.to_bits());
+}
+
+#[test]
+fn a_mismatched_config_is_refused() {
+    let mut cfg = EnvConfig::default();
+    cfg.cpg.d_step = 0.10;
+    let err = eval::evaluate(&zero(ObsSpace::Full), &cfg, &spec(1, 4.0)).unwrap_err();
+    assert!(err.to_string().contains("d_step"), "{err}");
+    let err = eval::evaluate(
+        &zero(ObsSpace::Full),
+        &EnvConfig::default(),
+        &EvalSpec {
+            measure_from_s: 5.0,
+            ..spec(1, 4.0)
+        },
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("measure_from_s"), "{err}");
+}
+
+#[test]
+fn mcap_and_plots_are_written() {
+    let dir = std::env::temp_dir().join(format!("cpgrl-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (_, rec) = eval::evaluate(
+        &zero(ObsSpace::Full),
+        &EnvConfig::default(),
+        &EvalSpec {
+            record: true,
+            ..spec(1, 4.0)
+        },
+    )
+    .expect("eval");
+    let mcap_path = dir.join("eval.mcap");
+    eval::write_mcap(&rec, &mcap_path).expect("mcap");
+    let bytes = std::fs::read(&mcap_path).expect("read");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("has summary");
+    let topics: Vec<String> = summary.channels.values().map(|c| c.topic.clone()).collect();
+    for t in ["/tf", "/joint_states", "/cpg", "/foot"] {
+        assert!(topics.iter().any(|x| x == t), "{t} missing in {topics:?}");
+    }
+    let stats = summary.stats.expect("stats");
+    assert_eq!(stats.message_count, 4 * rec.frames.len() as u64);
+    let tf = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/tf")
+        .expect("tf");
+    assert_eq!(
+        tf.schema.as_ref().expect("schema").name,
+        "foxglove.FrameTransforms"
+    );
+    // One /tf message decodes to the base pose of its frame.
+    let msg = mcap::MessageStream::new(&bytes)
+        .expect("stream")
+        .map(|m| m.expect("message"))
+        .find(|m| m.channel.topic == "/tf")
+        .expect("a tf message");
+    let v: serde_json::Value = serde_json::from_slice(&msg.data).expect("json");
+    let z = v["transforms"][0]["translation"]["z"].as_f64().expect("z");
+    assert!((z - rec.frames[0].base_pos[2]).abs() < 1e-9);
+    eval::plot_cpg(&rec, 2.0, &dir.join("fig4.png")).expect("fig4");
+    eval::plot_foot_xz(&rec, 2.0, 1.0, &dir.join("fig5.png")).expect("fig5");
+    eval::plot_load_sweep(
+        &[(
+            "zero".into(),
+            vec![(0.0, 0.5, 0), (3.0, 0.45, 0), (6.0, f64::NAN, 1)],
+        )],
+        0.5,
+        &dir.join("fig6.png"),
+    )
+    .expect("fig6");
+    for f in ["fig4.png", "fig5.png", "fig6.png"] {
+        let len = std::fs::metadata(dir.join(f)).expect(f).len();
+        assert!(len > 10_000, "{f}: {len} bytes");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
