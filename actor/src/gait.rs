@@ -10,9 +10,10 @@
 //! - `duty_factor` is the paper's: mean stance duration / mean swing duration (Table I
 //!   reports 1.74 for CPG-RL at 0.5 m/s and 0.87 for Joint PD, so it is a ratio, not a
 //!   fraction); `stance_fraction` = stance / (stance + swing) is given beside it.
-//! - `period` is the median time between successive touch-downs of the same foot; stance
-//!   and swing durations are medians too (a foot that bounces once on touch-down must
-//!   not halve the period).
+//! - `period` is the time between successive touch-downs of the same foot, averaged per
+//!   leg over the window and then the median over the legs; stance and swing durations
+//!   are medians over all phases. Contact chatter shorter than [`DEFAULT_MIN_PHASE_S`]
+//!   is not a phase (a foot that bounces on touch-down must not halve the period).
 //! - `clearance` is the mean over swings of the highest foot-centre height minus the foot
 //!   radius.
 
@@ -53,7 +54,7 @@ pub struct GaitMetrics {
     pub duty_factor: f64,
     /// Stance / (stance + swing).
     pub stance_fraction: f64,
-    /// Median time between touch-downs of one foot (s).
+    /// Mean time between touch-downs of one foot, median over the legs (s).
     pub period: f64,
     /// Median stance duration (s).
     pub stance_s: f64,
@@ -165,7 +166,14 @@ impl GaitTracker {
         GaitMetrics {
             duty_factor: stance / swing,
             stance_fraction: stance / (stance + swing),
-            period: all(|l| &l.periods),
+            // Per leg: touch-downs per unit time (first to last touch-down); then the
+            // median over the legs.
+            period: median(
+                self.legs
+                    .iter()
+                    .filter(|l| !l.periods.is_empty())
+                    .map(|l| l.periods.iter().sum::<f64>() / l.periods.len() as f64),
+            ),
             stance_s: stance,
             swing_s: swing,
             clearance: mean(self.legs.iter().flat_map(|l| l.clearance.iter().copied())),
