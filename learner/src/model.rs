@@ -32,6 +32,10 @@ pub struct ModelConfig {
     pub critic_hidden_dims: Vec<usize>,
     /// Initial action std.
     pub init_noise_std: f64,
+    /// Initial std per action (overrides `init_noise_std` when non-empty; length must
+    /// equal the action count). For CPG-RL the order is μ ×4, ω ×4, ψ ×4: noise on ω and
+    /// ψ is integrated by the oscillators (θ, φ), noise on μ is filtered by r̈.
+    pub init_noise_std_per_action: Vec<f64>,
     /// Scale of the actor's output-layer initial weights (1.0 = PyTorch's default
     /// init, as rsl_rl). A small value (0.01) starts the policy at the action-space
     /// centre everywhere: for CPG-RL that is μ 1.5, ω 2.25 Hz, ψ 0, an open-loop trot.
@@ -44,6 +48,7 @@ impl Default for ModelConfig {
             actor_hidden_dims: vec![512, 256, 128],
             critic_hidden_dims: vec![512, 256, 128],
             init_noise_std: 1.0,
+            init_noise_std_per_action: Vec::new(),
             init_actor_output_scale: 1.0,
         }
     }
@@ -151,8 +156,19 @@ impl ActorCritic {
                 .set(&(out.bias.as_tensor() * cfg.init_actor_output_scale)?)?;
         }
         let critic = Network::new(&sizes(&cfg.critic_hidden_dims, 1), rng, dtype, dev)?;
-        let std =
-            Var::from_tensor(&(Tensor::ones(num_actions, dtype, dev)? * cfg.init_noise_std)?)?;
+        let std = if cfg.init_noise_std_per_action.is_empty() {
+            Var::from_tensor(&(Tensor::ones(num_actions, dtype, dev)? * cfg.init_noise_std)?)?
+        } else {
+            if cfg.init_noise_std_per_action.len() != num_actions {
+                candle_core::bail!(
+                    "init_noise_std_per_action has {} values for {num_actions} actions",
+                    cfg.init_noise_std_per_action.len()
+                );
+            }
+            Var::from_tensor(
+                &Tensor::new(cfg.init_noise_std_per_action.as_slice(), dev)?.to_dtype(dtype)?,
+            )?
+        };
         Ok(Self {
             actor,
             critic,

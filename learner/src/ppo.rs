@@ -89,6 +89,10 @@ pub struct PpoConfig {
     pub schedule: Schedule,
     /// Desired KL (0.01).
     pub desired_kl: f64,
+    /// First updates that train only the critic (0, as rsl_rl): the actor stays at its
+    /// initial policy until the value function has seen this many batches, so the first
+    /// policy steps follow advantages from a fitted critic instead of a random one.
+    pub value_warmup_iterations: u64,
     /// Learning-rate floor (1e-5).
     pub lr_min: f64,
     /// Learning-rate cap (1e-2).
@@ -127,6 +131,7 @@ impl Default for PpoConfig {
             use_clipped_value_loss: true,
             schedule: Schedule::Adaptive,
             desired_kl: 0.01,
+            value_warmup_iterations: 0,
             lr_min: 1e-5,
             lr_max: 1e-2,
             lr_factor: 1.5,
@@ -480,6 +485,7 @@ impl Ppo {
         let batches = storage.minibatch_indices(self.cfg.num_mini_batches, &mut self.rng);
         let a = self.model.num_actions;
         let mut count = 0usize;
+        let warmup = self.iteration < self.cfg.value_warmup_iterations;
         for _epoch in 0..self.cfg.num_learning_epochs {
             for idx in &batches {
                 let t0 = Instant::now();
@@ -488,11 +494,15 @@ impl Ppo {
                 self.mb = mb;
                 let inputs = self.minibatch_inputs()?;
                 let t1 = Instant::now();
-                let loss = ppo_loss(&self.model, &inputs, &self.cfg)?;
+                let mut loss = ppo_loss(&self.model, &inputs, &self.cfg)?;
+                if warmup {
+                    // Critic only: the actor and the std get no gradient.
+                    loss.total = (&loss.value * self.cfg.value_loss_coef)?;
+                }
                 let total = loss.total.to_dtype(DType::F64)?.to_scalar::<f64>()?;
                 let t2 = Instant::now();
 
-                if self.cfg.schedule == Schedule::Adaptive {
+                if self.cfg.schedule == Schedule::Adaptive && !warmup {
                     let mu = to_f32_vec(&loss.mu.detach())?;
                     let sigma = self.model.std_vec()?;
                     let kl = kl_mean(&mu, &sigma, &self.mb.old_mu, &self.mb.old_sigma, a);

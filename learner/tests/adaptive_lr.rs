@@ -58,3 +58,48 @@ fn update_applies_the_rule_per_minibatch() {
         assert_eq!(it.update.learning_rate, lr);
     }
 }
+
+/// During the value warm-up only the critic moves; the lr is not adapted; afterwards the
+/// actor learns as usual.
+#[test]
+fn value_warmup_trains_only_the_critic() {
+    let mut cfg = PpoConfig::default();
+    cfg.model.actor_hidden_dims = vec![16, 16];
+    cfg.model.critic_hidden_dims = vec![16, 16];
+    cfg.value_warmup_iterations = 2;
+    cfg.seed = 5;
+    let dev = Device::Cpu;
+    let mut ppo = Ppo::new(toy::OBS_DIM, toy::NUM_ACTIONS, cfg.clone(), &dev).unwrap();
+    let mut env = toy::PointMass::new(16, 5);
+    let mut st = RolloutStorage::new(8, 16, toy::OBS_DIM, toy::NUM_ACTIONS);
+    let snapshot = |p: &Ppo, prefix: &str| -> Vec<f32> {
+        p.model
+            .named_vars()
+            .iter()
+            .filter(|(n, _)| n.starts_with(prefix))
+            .flat_map(|(_, v)| {
+                v.as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            })
+            .collect()
+    };
+    let (actor0, std0, critic0) = (
+        snapshot(&ppo, "actor"),
+        snapshot(&ppo, "std"),
+        snapshot(&ppo, "critic"),
+    );
+    for _ in 0..2 {
+        let it = toy::iteration(&mut ppo, &mut env, &mut st).unwrap();
+        assert!(it.update.kls.is_empty(), "no KL adaptation during warm-up");
+        assert_eq!(ppo.optimizer.lr, cfg.learning_rate);
+    }
+    assert_eq!(snapshot(&ppo, "actor"), actor0);
+    assert_eq!(snapshot(&ppo, "std"), std0);
+    assert_ne!(snapshot(&ppo, "critic"), critic0);
+    let it = toy::iteration(&mut ppo, &mut env, &mut st).unwrap();
+    assert_eq!(it.update.kls.len(), 20);
+    assert_ne!(snapshot(&ppo, "actor"), actor0);
+}
