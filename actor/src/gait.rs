@@ -238,7 +238,10 @@ mod tests {
         }
         let (m, r) = (g.metrics(), raw.metrics());
         assert!((m.period - period).abs() < 0.011, "{m:?}");
-        assert!(r.period < 0.8 * period, "chatter should fool the raw tracker: {r:?}");
+        assert!(
+            r.period < 0.8 * period,
+            "chatter should fool the raw tracker: {r:?}"
+        );
     }
 
     #[test]

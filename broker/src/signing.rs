@@ -9,10 +9,14 @@
 //! - A signing key file holds the 32-byte secret seed as 64 hex digits (whitespace ignored),
 //!   e.g. `od -An -tx1 -N32 /dev/urandom | tr -d ' \n' > policy-signing.key`; never commit it.
 //!   The public key (what deploy trusts) is printed by `learner pubkey --key <file>`.
+//!
+//! This module is the one Ed25519 implementation of the project: hex parsing, detached
+//! signing and strict verification ([`hex_bytes`], [`sign_detached`], [`verify_detached`])
+//! are also what `deploy::signing` (the robot's `.sig` files) is built on.
 
 use std::path::{Path, PathBuf};
 
-use ed25519_dalek::{Signature, Signer as _, SigningKey, Verifier as _, VerifyingKey};
+use ed25519_dalek::{Signature, Signer as _, SigningKey, VerifyingKey};
 use thiserror::Error;
 
 use crate::msg::Policy;
@@ -46,17 +50,44 @@ pub enum SigningError {
     BadSignature,
 }
 
-fn hex32(s: &str) -> Result<[u8; 32], SigningError> {
+/// Parse hex into exactly `N` bytes; whitespace anywhere is ignored. The error says why.
+pub fn hex_bytes<const N: usize>(s: &str) -> Result<[u8; N], String> {
     let h: String = s.chars().filter(|c| !c.is_whitespace()).collect();
-    if h.len() != 64 || !h.is_ascii() {
-        return Err(SigningError::BadKey(format!("{} hex digits", h.len())));
+    if h.len() != 2 * N || !h.is_ascii() {
+        return Err(format!(
+            "expected {} hex digits, got {}",
+            2 * N,
+            h.chars().count()
+        ));
     }
-    let mut out = [0u8; 32];
+    let mut out = [0u8; N];
     for (i, b) in out.iter_mut().enumerate() {
         *b = u8::from_str_radix(&h[2 * i..2 * i + 2], 16)
-            .map_err(|e| SigningError::BadKey(e.to_string()))?;
+            .map_err(|_| format!("not hex at digit {}", 2 * i))?;
     }
     Ok(out)
+}
+
+fn hex32(s: &str) -> Result<[u8; 32], SigningError> {
+    hex_bytes::<32>(s).map_err(SigningError::BadKey)
+}
+
+/// Detached Ed25519 signature of `file` by `key`.
+pub fn sign_detached(key: &SigningKey, file: &[u8]) -> [u8; 64] {
+    key.sign(file).to_bytes()
+}
+
+/// Strict Ed25519 verification (`verify_strict`: no malleable or small-order signatures)
+/// of a detached `signature` over `file` with the public key `key`.
+pub fn verify_detached(
+    file: &[u8],
+    signature: &[u8; 64],
+    key: &[u8; 32],
+) -> Result<(), SigningError> {
+    let vk = VerifyingKey::from_bytes(key)
+        .map_err(|e| SigningError::BadKey(format!("not an Ed25519 public key: {e}")))?;
+    vk.verify_strict(file, &Signature::from_bytes(signature))
+        .map_err(|_| SigningError::BadSignature)
 }
 
 /// Lowercase hex of bytes.
@@ -100,7 +131,7 @@ impl PolicySigner {
 
     /// `(signature, signer_key_id)` for a policy file.
     pub fn sign(&self, file: &[u8]) -> ([u8; 64], [u8; 32]) {
-        (self.key.sign(file).to_bytes(), self.public_key())
+        (sign_detached(&self.key, file), self.public_key())
     }
 }
 
@@ -117,10 +148,10 @@ pub fn verify(policy: &Policy, trusted: &[[u8; 32]]) -> Result<(), SigningError>
     if !trusted.contains(&policy.signer_key_id) {
         return Err(SigningError::UntrustedKey(to_hex(&policy.signer_key_id)));
     }
-    let vk = VerifyingKey::from_bytes(&policy.signer_key_id)
-        .map_err(|_| SigningError::UntrustedKey(to_hex(&policy.signer_key_id)))?;
-    vk.verify(&policy.file, &Signature::from_bytes(&policy.signature))
-        .map_err(|_| SigningError::BadSignature)
+    verify_detached(&policy.file, &policy.signature, &policy.signer_key_id).map_err(|e| match e {
+        SigningError::BadKey(_) => SigningError::UntrustedKey(to_hex(&policy.signer_key_id)),
+        e => e,
+    })
 }
 
 #[cfg(test)]
@@ -155,5 +186,17 @@ mod tests {
         ));
         assert!(PolicySigner::from_hex("abc").is_err());
         assert!(PolicySigner::from_hex(&"zz".repeat(32)).is_err());
+        // Hex with whitespace anywhere; the shared primitives agree with the signer.
+        let spaced = "07 ".repeat(32);
+        assert_eq!(hex_bytes::<32>(&spaced).unwrap(), [7; 32]);
+        assert!(hex_bytes::<4>("0102030")
+            .unwrap_err()
+            .contains("8 hex digits"));
+        let sig = sign_detached(&SigningKey::from_bytes(&[7; 32]), b"x");
+        verify_detached(b"x", &sig, &s.public_key()).unwrap();
+        assert!(matches!(
+            verify_detached(b"y", &sig, &s.public_key()),
+            Err(SigningError::BadSignature)
+        ));
     }
 }

@@ -1,6 +1,13 @@
 //! Operator commands: the velocity command (vx, vy, yaw rate), the paper's on-the-fly
 //! body height h and swing clearance g_c, and the state-machine requests — behind the
-//! [`CommandSource`] trait so a zenoh command key can be plugged in later.
+//! [`CommandSource`] trait. Sources: stdin lines ([`stdin_commands`]), a channel
+//! ([`ChannelCommands`]), the zenoh command key's [`broker::RobotCommand`]s
+//! ([`robot_commands`]: a bounded queue the zenoh callback fills with `try_send`, dropping
+//! and counting when full), and several at once ([`MergedCommands`]).
+//!
+//! A [`broker::RobotCommand`] is a complete operator setting: `stop` → [`Command::Stop`]
+//! (damping; the other fields are ignored), otherwise [`Command::Velocity`],
+//! [`Command::Height`] and [`Command::Clearance`] ([`expand_robot_command`]).
 //!
 //! The line protocol ([`parse_line`], one command per line, e.g. on stdin):
 //!
@@ -18,7 +25,10 @@
 //! Every value is clamped to [`CommandLimits`] (the trained ranges) by
 //! [`CommandLimits::clamp`]; the runtime applies it before use.
 
+use broker::RobotCommand;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
+use std::sync::Arc;
 use thiserror::Error;
 
 /// One operator command.
@@ -192,4 +202,100 @@ pub fn stdin_commands() -> ChannelCommands {
         })
         .ok();
     src
+}
+
+/// Several sources, polled in order (e.g. stdin and the zenoh command key).
+pub struct MergedCommands(pub Vec<Box<dyn CommandSource>>);
+
+impl CommandSource for MergedCommands {
+    fn poll(&mut self) -> Option<Command> {
+        self.0.iter_mut().find_map(|s| s.poll())
+    }
+}
+
+/// The [`Command`]s of one [`RobotCommand`] (module doc); returns how many of `out` are set.
+pub fn expand_robot_command(rc: &RobotCommand, out: &mut [Command; 3]) -> usize {
+    if rc.stop {
+        out[0] = Command::Stop;
+        return 1;
+    }
+    out[0] = Command::Velocity([rc.vx as f64, rc.vy as f64, rc.yaw_rate as f64]);
+    out[1] = Command::Height(rc.h as f64);
+    out[2] = Command::Clearance(rc.g_c as f64);
+    3
+}
+
+/// Counters of a [`robot_commands`] queue.
+#[derive(Debug, Default)]
+pub struct RobotCommandCounters {
+    /// Accepted into the queue.
+    pub queued: AtomicU64,
+    /// Dropped because the queue was full.
+    pub dropped_full: AtomicU64,
+}
+
+/// The producer side (the zenoh callback): never blocks.
+#[derive(Debug, Clone)]
+pub struct RobotCommandSender {
+    tx: mpsc::SyncSender<RobotCommand>,
+    /// Counters shared with the owner.
+    pub counters: Arc<RobotCommandCounters>,
+}
+
+impl RobotCommandSender {
+    /// Queue `rc`; when the queue is full it is dropped and counted. False when dropped
+    /// (full, or the runtime is gone).
+    pub fn offer(&self, rc: RobotCommand) -> bool {
+        match self.tx.try_send(rc) {
+            Ok(()) => {
+                self.counters.queued.fetch_add(1, Ordering::Relaxed);
+                true
+            }
+            Err(_) => {
+                self.counters.dropped_full.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+}
+
+/// The consumer side, polled by the 1 kHz thread: `try_recv` on a bounded channel and a
+/// fixed 3-slot expansion buffer — no allocation, no blocking.
+#[derive(Debug)]
+pub struct RobotCommands {
+    rx: mpsc::Receiver<RobotCommand>,
+    buf: [Command; 3],
+    len: usize,
+    next: usize,
+}
+
+/// A bounded queue of `capacity` [`RobotCommand`]s: the sender for the zenoh callback and
+/// the [`CommandSource`] for the runtime.
+pub fn robot_commands(capacity: usize) -> (RobotCommandSender, RobotCommands) {
+    let (tx, rx) = mpsc::sync_channel(capacity.max(1));
+    (
+        RobotCommandSender {
+            tx,
+            counters: Arc::new(RobotCommandCounters::default()),
+        },
+        RobotCommands {
+            rx,
+            buf: [Command::Stop; 3],
+            len: 0,
+            next: 0,
+        },
+    )
+}
+
+impl CommandSource for RobotCommands {
+    fn poll(&mut self) -> Option<Command> {
+        if self.next >= self.len {
+            let rc = self.rx.try_recv().ok()?;
+            self.len = expand_robot_command(&rc, &mut self.buf);
+            self.next = 0;
+        }
+        let c = self.buf[self.next];
+        self.next += 1;
+        Some(c)
+    }
 }

@@ -21,9 +21,10 @@
 //! - [`estimator`]: base-velocity Kalman filter (IMU + leg kinematics);
 //! - [`command`]: operator commands (velocity, h, g_c, requests) and their sources;
 //! - [`signing`]: Ed25519 policy signatures;
-//! - [`runlog`]: the per-run MCAP log written off the real-time thread.
+//! - [`runlog`]: the per-run MCAP log written off the real-time thread;
+//! - [`net`]: the zenoh link (signed policy subscription, the command key).
 //!
-//! Everything except [`a1::driver`], [`runtime`], [`runlog`], [`signing`] and
+//! Everything except [`a1::driver`], [`runtime`], [`runlog`], [`signing`], [`net`] and
 //! [`command::stdin_commands`] is pure logic without I/O and without allocation per tick.
 
 pub mod a1;
@@ -36,6 +37,7 @@ pub mod estimator;
 pub mod foot;
 pub mod kinematics;
 pub mod model;
+pub mod net;
 pub mod obs;
 pub mod pd;
 pub mod policy;

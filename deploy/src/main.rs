@@ -8,6 +8,14 @@
 //! refuses a policy whose signature (`<policy>.sig`, Ed25519) or SHA-256 fails;
 //! `--insecure-no-signature` skips the signature for rehearsals (logged loudly).
 //!
+//! Over zenoh: `deploy run --zenoh tcp/<router>:7447 --run <run_id> --trusted-key <key>
+//! [--policy-version final|latest|N] [--robot-id a1] …` subscribes the run's signed policy
+//! (`deploy::net`; without `--policy` it waits for the first verified one before it sends
+//! anything) and the command key `cpgrl/<run>/robot/<robot_id>/cmd` (velocity, h, g_c,
+//! stop → damping), next to stdin. Policies that arrive later are installed only in
+//! Passive or StandUp (queued while walking or damping). Refused policies are logged with
+//! the reason and counted in the final JSON line (`"zenoh"`).
+//!
 //! `deploy keygen --out key` writes `key` (secret seed, 0600) and `key.pub`;
 //! `deploy sign --key key --policy p.safetensors` writes `p.safetensors.sig`.
 //!
@@ -19,10 +27,12 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use deploy::a1::{DryRunDriver, UdpDriver};
-use deploy::command::stdin_commands;
+use deploy::command::{stdin_commands, CommandSource, MergedCommands};
 use deploy::controller::{Controller, ControllerConfig};
 use deploy::coupled::{CoupledCpg, CoupledParams, Gait};
-use deploy::runlog::RunLog;
+use deploy::net::{LinkConfig, PolicyEvent, PolicySelect, RobotLink};
+use deploy::policy::PolicyFile;
+use deploy::runlog::{EventRecord, LogRecord, RunLog};
 use deploy::runtime::{self, RuntimeConfig};
 use deploy::signing::{self, load_policy};
 use deploy::JOINT_NAMES;
@@ -100,9 +110,36 @@ enum Cmd {
 
 #[derive(clap::Args)]
 struct RunArgs {
-    /// Policy file.
+    /// Policy file (with `--zenoh`: the policy to start with; newer verified policies from
+    /// zenoh replace it when the FSM allows).
+    #[arg(long, required_unless_present = "zenoh")]
+    policy: Option<PathBuf>,
+    /// zenoh router endpoint(s) to connect to (e.g. `tcp/192.168.123.1:7447`).
     #[arg(long)]
-    policy: PathBuf,
+    zenoh: Vec<String>,
+    /// Run id (key namespace `cpgrl/<run>/…`).
+    #[arg(long, requires = "zenoh")]
+    run: Option<String>,
+    /// Robot id: commands come on `cpgrl/<run>/robot/<robot_id>/cmd`.
+    #[arg(long, default_value = "a1")]
+    robot_id: String,
+    /// Which policy of the run: `final` (`policy/final`), `latest` (`policy/v/*` and the
+    /// learner's `policy/latest`) or a version number.
+    #[arg(long, default_value = "final")]
+    policy_version: PolicySelect,
+    /// Trusted Ed25519 public key for zenoh policies: a key file or 64 hex digits
+    /// (repeatable).
+    #[arg(long)]
+    trusted_key: Vec<String>,
+    /// Without `--policy`: give up after this many seconds without a verified policy.
+    #[arg(long)]
+    policy_wait: Option<f64>,
+    /// zenoh lease (ms).
+    #[arg(long, default_value_t = broker::session::DEFAULT_LEASE_MS)]
+    lease_ms: u64,
+    /// Length of the zenoh command queue (full: newest dropped and counted).
+    #[arg(long, default_value_t = 64)]
+    command_queue: usize,
     /// Public key that signed the policy.
     #[arg(long)]
     pubkey: Option<PathBuf>,
@@ -133,6 +170,15 @@ struct RunArgs {
     /// Roll/pitch limit (rad).
     #[arg(long, default_value_t = 0.8)]
     max_tilt: f64,
+    /// Largest LowState age before damping (ms).
+    #[arg(long, default_value_t = 10.0)]
+    state_timeout_ms: f64,
+    /// Largest policy output age before damping, in policy periods.
+    #[arg(long, default_value_t = 3.0)]
+    policy_timeout_periods: f64,
+    /// Stand-up ramp (s).
+    #[arg(long, default_value_t = 2.0)]
+    stand_up_s: f64,
 }
 
 static CTRL_C: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
@@ -154,50 +200,199 @@ fn install_sigint() {
     }
 }
 
+/// Wait for the first verified policy from zenoh.
+fn first_policy(link: &RobotLink, wait: Option<f64>, log: Option<&RunLog>) -> Result<PolicyFile> {
+    let deadline = wait.map(|s| std::time::Instant::now() + std::time::Duration::from_secs_f64(s));
+    tracing::info!("waiting for a verified policy over zenoh");
+    loop {
+        let ev = match link.recv_event(std::time::Duration::from_millis(100)) {
+            Ok(ev) => ev,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                anyhow::ensure!(
+                    !CTRL_C.load(std::sync::atomic::Ordering::SeqCst),
+                    "interrupted"
+                );
+                if let Some(d) = deadline {
+                    anyhow::ensure!(
+                        std::time::Instant::now() < d,
+                        "no verified policy within --policy-wait {:?} s",
+                        wait
+                    );
+                }
+                continue;
+            }
+            Err(e) => anyhow::bail!("zenoh link closed: {e}"),
+        };
+        match ev {
+            PolicyEvent::Accepted(p) => {
+                if let Some(l) = log {
+                    l.sink().record(LogRecord::Event(EventRecord::fmt(
+                        0.0,
+                        2,
+                        format_args!(
+                            "policy v{} accepted from {} (signer {})",
+                            p.header_version, p.key, p.signer
+                        ),
+                    )));
+                }
+                return Ok(p.file);
+            }
+            PolicyEvent::Refused { key, reason } => {
+                if let Some(l) = log {
+                    l.sink().record(LogRecord::Event(EventRecord::fmt(
+                        0.0,
+                        3,
+                        format_args!("policy refused from {key}: {reason}"),
+                    )));
+                }
+            }
+        }
+    }
+}
+
+/// Hand later zenoh policies to the runtime until quit.
+fn feed_policies(link: &RobotLink, shared: &runtime::Shared, mut current_sha: String) {
+    use std::sync::atomic::Ordering;
+    while !shared.hooks.quit.load(Ordering::Relaxed) {
+        let ev = match link.recv_event(std::time::Duration::from_millis(50)) {
+            Ok(ev) => ev,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(_) => return,
+        };
+        match ev {
+            PolicyEvent::Refused { key, reason } => {
+                shared.event(3, &format!("policy refused from {key}: {reason}"));
+            }
+            PolicyEvent::Accepted(p) => {
+                let sha = p.file.meta.sha256_of_tensors.clone();
+                if sha == current_sha {
+                    tracing::debug!(key = %p.key, "policy already in use");
+                    continue;
+                }
+                match runtime::prepare_policy(&p.file).and_then(|pp| shared.offer_policy(pp)) {
+                    Ok(replaced) => {
+                        let mode = shared.status().mode;
+                        tracing::info!(
+                            version = p.file.meta.policy_version,
+                            replaced_queued = ?replaced,
+                            mode = mode.name(),
+                            "policy queued: installed in Passive or StandUp only"
+                        );
+                        shared.event(
+                            2,
+                            &format!(
+                                "policy v{} from {} queued (robot in {})",
+                                p.file.meta.policy_version,
+                                p.key,
+                                mode.name()
+                            ),
+                        );
+                        current_sha = sha;
+                    }
+                    Err(e) => {
+                        tracing::warn!(key = %p.key, reason = %e, "policy refused");
+                        shared.event(3, &format!("policy refused from {}: {e}", p.key));
+                    }
+                }
+            }
+        }
+    }
+}
+
 fn run(a: RunArgs) -> Result<()> {
-    let (policy, how) = load_policy(&a.policy, a.pubkey.as_deref(), a.insecure_no_signature)
-        .with_context(|| format!("refusing policy {}", a.policy.display()))?;
-    tracing::info!(
-        policy = %a.policy.display(),
-        version = policy.meta.policy_version,
-        sha256 = %policy.meta.sha256_of_tensors,
-        verified = ?how,
-        "policy loaded"
-    );
+    let log = match &a.log {
+        Some(p) => Some(RunLog::create(p, 8192).with_context(|| format!("log {}", p.display()))?),
+        None => None,
+    };
+    install_sigint();
+    let (link, zenoh_cmds) = if a.zenoh.is_empty() {
+        (None, None)
+    } else {
+        let run_id = a.run.clone().context("--zenoh needs --run <run_id>")?;
+        let trusted = a
+            .trusted_key
+            .iter()
+            .map(|k| signing::parse_trusted_key(k).with_context(|| format!("--trusted-key {k}")))
+            .collect::<Result<Vec<_>>>()?;
+        anyhow::ensure!(
+            !trusted.is_empty(),
+            "--zenoh needs at least one --trusted-key"
+        );
+        let (link, cmds) = RobotLink::open(&LinkConfig {
+            connect: a.zenoh.clone(),
+            run_id,
+            robot_id: a.robot_id.clone(),
+            select: a.policy_version,
+            trusted,
+            lease_ms: a.lease_ms,
+            command_queue: a.command_queue,
+        })?;
+        link.fetch_existing(std::time::Duration::from_secs(2));
+        (Some(link), Some(cmds))
+    };
+    let policy = match (&a.policy, &link) {
+        (Some(path), _) => {
+            let (policy, how) = load_policy(path, a.pubkey.as_deref(), a.insecure_no_signature)
+                .with_context(|| format!("refusing policy {}", path.display()))?;
+            tracing::info!(
+                policy = %path.display(),
+                version = policy.meta.policy_version,
+                sha256 = %policy.meta.sha256_of_tensors,
+                verified = ?how,
+                "policy loaded"
+            );
+            policy
+        }
+        (None, Some(link)) => first_policy(link, a.policy_wait, log.as_ref())?,
+        (None, None) => anyhow::bail!("give --policy or --zenoh"),
+    };
     let mut cfg = RuntimeConfig {
         autostart: a.autostart,
         max_seconds: a.seconds,
         ..RuntimeConfig::default()
     };
     cfg.safety.max_tilt = a.max_tilt;
-    let log = match &a.log {
-        Some(p) => Some(RunLog::create(p, 8192).with_context(|| format!("log {}", p.display()))?),
-        None => None,
-    };
+    cfg.safety.state_timeout_s = a.state_timeout_ms * 1e-3;
+    cfg.safety.policy_timeout_periods = a.policy_timeout_periods;
+    cfg.safety.stand_up_s = a.stand_up_s;
     let sink = log.as_ref().map(|l| l.sink());
     let hz = policy.meta.control.policy_hz;
-    install_sigint();
-    let report = if a.dry_run {
-        tracing::warn!("dry run: nothing is sent to the robot");
-        let (rt, worker, shared) = runtime::build(
-            DryRunDriver::new(),
-            &policy,
-            Box::new(stdin_commands()),
-            cfg,
-            sink,
-        )?;
-        watch_ctrl_c(shared);
-        rt.run(worker, hz)
-    } else {
-        let local = SocketAddr::new(a.local_ip, a.local_port);
-        let driver =
-            UdpDriver::new(a.robot, local).with_context(|| format!("UDP {local} → {}", a.robot))?;
-        tracing::info!(robot = %a.robot, %local, "A1 low-level link");
-        let (rt, worker, shared) =
-            runtime::build(driver, &policy, Box::new(stdin_commands()), cfg, sink)?;
-        watch_ctrl_c(shared);
-        rt.run(worker, hz)
-    };
+    let mut sources: Vec<Box<dyn CommandSource>> = vec![Box::new(stdin_commands())];
+    if let Some(z) = zenoh_cmds {
+        sources.push(Box::new(z));
+    }
+    let commands = Box::new(MergedCommands(sources));
+    let sha = policy.meta.sha256_of_tensors.clone();
+    let report = std::thread::scope(|scope| -> Result<_> {
+        let start_feeder = |shared: std::sync::Arc<runtime::Shared>| {
+            if let Some(link) = &link {
+                let sha = sha.clone();
+                scope.spawn(move || feed_policies(link, &shared, sha));
+            }
+        };
+        Ok(if a.dry_run {
+            tracing::warn!("dry run: nothing is sent to the robot");
+            let (rt, worker, shared) =
+                runtime::build(DryRunDriver::new(), &policy, commands, cfg, sink)?;
+            watch_ctrl_c(shared.clone());
+            start_feeder(shared);
+            rt.run(worker, hz)
+        } else {
+            let local = SocketAddr::new(a.local_ip, a.local_port);
+            let driver = UdpDriver::new(a.robot, local)
+                .with_context(|| format!("UDP {local} → {}", a.robot))?;
+            tracing::info!(robot = %a.robot, %local, "A1 low-level link");
+            let (rt, worker, shared) = runtime::build(driver, &policy, commands, cfg, sink)?;
+            watch_ctrl_c(shared.clone());
+            start_feeder(shared);
+            rt.run(worker, hz)
+        })
+    })?;
+    let zenoh = link.map(|l| {
+        let s = l.snapshot();
+        l.close();
+        s
+    });
     let summary = match log {
         Some(l) => Some(l.finish()?),
         None => None,
@@ -215,6 +410,9 @@ fn run(a: RunArgs) -> Result<()> {
             "driver": format!("{:?}", report.driver),
             "log_messages": summary.map(|s| s.messages),
             "log_dropped": report.log_dropped,
+            "policy_version": report.policy_version,
+            "policy_loads": report.policy_loads,
+            "zenoh": zenoh,
         })
     );
     Ok(())

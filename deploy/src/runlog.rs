@@ -13,7 +13,7 @@
 //! | `/timing` | `cpgrl.Timing` (tick period and work µs, mode) | 1 kHz |
 //! | `/observation` | `cpgrl.Observation` | policy rate |
 //! | `/action` | `cpgrl.Action` | policy rate |
-//! | `/fsm` | `foxglove.Log` (every transition with its reason) | on event |
+//! | `/fsm` | `foxglove.Log` (every transition with its reason, `name` "safety"; policy loads and refusals, `name` "policy") | on event |
 //! | `/tf` | `foxglove.FrameTransforms` (`world` → `base` from the estimator + IMU) | 100 Hz |
 //!
 //! Log time = run time since start (ns), so Foxglove plots align across channels.
@@ -100,6 +100,69 @@ pub struct PolicyRecord {
     pub inference_us: f32,
 }
 
+/// Longest event text (bytes, UTF-8; longer texts are cut at a character boundary).
+pub const EVENT_TEXT: usize = 200;
+
+/// A text event (policy installed / refused) held by value, so it can be logged from the
+/// 1 kHz thread without allocating.
+#[derive(Debug, Clone, Copy)]
+pub struct EventRecord {
+    /// Run time (s).
+    pub t: f64,
+    /// foxglove.Log level (2 INFO, 3 WARNING, 4 ERROR).
+    pub level: u8,
+    text: [u8; EVENT_TEXT],
+    len: usize,
+}
+
+struct FixedBuf<'a> {
+    buf: &'a mut [u8; EVENT_TEXT],
+    len: usize,
+}
+
+impl std::fmt::Write for FixedBuf<'_> {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        for c in s.chars() {
+            let n = c.len_utf8();
+            if self.len + n > EVENT_TEXT {
+                return Err(std::fmt::Error);
+            }
+            c.encode_utf8(&mut self.buf[self.len..self.len + n]);
+            self.len += n;
+        }
+        Ok(())
+    }
+}
+
+impl EventRecord {
+    /// An event with `text` (cut to [`EVENT_TEXT`] bytes).
+    pub fn new(t: f64, level: u8, text: &str) -> Self {
+        Self::fmt(t, level, format_args!("{text}"))
+    }
+
+    /// An event formatted into the fixed buffer (no allocation).
+    pub fn fmt(t: f64, level: u8, args: std::fmt::Arguments<'_>) -> Self {
+        let mut text = [0u8; EVENT_TEXT];
+        let mut w = FixedBuf {
+            buf: &mut text,
+            len: 0,
+        };
+        let _ = std::fmt::Write::write_fmt(&mut w, args);
+        let len = w.len;
+        Self {
+            t,
+            level,
+            text,
+            len,
+        }
+    }
+
+    /// The text.
+    pub fn text(&self) -> &str {
+        std::str::from_utf8(&self.text[..self.len]).unwrap_or("")
+    }
+}
+
 /// Anything the robot logs. Variants are held by value on purpose: boxing would
 /// allocate in the 1 kHz path (the channel's slots are allocated once).
 #[allow(clippy::large_enum_variant)]
@@ -111,6 +174,8 @@ pub enum LogRecord {
     Policy(PolicyRecord),
     /// A state-machine transition.
     Transition(Transition),
+    /// A policy event.
+    Event(EventRecord),
 }
 
 /// The sending side, cloned into every thread that logs.
@@ -486,6 +551,17 @@ impl McapLog {
                     "line": 0
                 });
                 self.put(self.ch.fsm, tr.t, &msg)?;
+            }
+            LogRecord::Event(e) => {
+                let msg = serde_json::json!({
+                    "timestamp": stamp(e.t),
+                    "level": e.level,
+                    "message": e.text(),
+                    "name": "policy",
+                    "file": "deploy/src/runtime.rs",
+                    "line": 0
+                });
+                self.put(self.ch.fsm, e.t, &msg)?;
             }
         }
         Ok(())

@@ -22,6 +22,16 @@
 //! Every number — gains, torque limit, rates, action ranges, CPG parameters, h and g_c
 //! defaults, nominal pose — comes from the policy file's metadata.
 //!
+//! **Policy (re)load** ([`prepare_policy`], [`Shared::offer_policy`]): a verified policy is
+//! turned into a controller and an inference network on the caller's thread (allocation
+//! happens there), then queued; newest wins. The 1 kHz thread installs it only while the
+//! safety FSM is in Passive or StandUp ([`Safety::may_load_policy`]) — never while walking
+//! or damping: a policy that arrives then **waits in the queue** until the robot is back in
+//! Passive. In StandUp it is installed only if its standing pose and Kp/Kd equal the
+//! current ones (the ramp must not jump); otherwise it waits for Passive too. The policy
+//! thread swaps its network at its next step, and `walk` is refused until it has. A policy
+//! with other control rates than the running one is refused at [`Shared::offer_policy`].
+//!
 //! Timing: the tick-period and tick-work histograms (1 µs bins) and the overrun counter
 //! (period > 1.5 × nominal) are kept in [`TickStats`]; inference time in the worker's.
 
@@ -36,13 +46,13 @@ use crate::kinematics::LegKinematics;
 use crate::model::LegGeometry;
 use crate::obs::{ObsInput, ObsLayout};
 use crate::policy::{Mlp, PolicyError, PolicyFile};
-use crate::runlog::{LogRecord, LogSink, PolicyRecord, TickRecord, MAX_OBS};
+use crate::runlog::{EventRecord, LogRecord, LogSink, PolicyRecord, TickRecord, MAX_OBS};
 use crate::safety::{
     Fault, Mode, NonFiniteIn, Request, Safety, SafetyConfig, TickInputs, Transition,
 };
 use crate::state::RobotState;
 use crate::{NUM_JOINTS, NUM_LEGS};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -205,6 +215,87 @@ struct PolicyOutput {
     fault: Option<NonFiniteIn>,
 }
 
+/// The inference half of a policy (moved to the policy thread).
+struct WorkerPolicy {
+    mlp: Mlp,
+    layout: ObsLayout,
+    nominal: [f64; NUM_JOINTS],
+    obs: Vec<f32>,
+}
+
+impl std::fmt::Debug for WorkerPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WorkerPolicy")
+            .field("obs_dim", &self.obs.len())
+            .finish()
+    }
+}
+
+/// A verified policy made ready for the robot off the real-time threads
+/// ([`prepare_policy`]); see the module doc for when it is installed.
+#[derive(Debug)]
+pub struct PreparedPolicy {
+    version: u64,
+    sha256: String,
+    pd_hz: u32,
+    policy_hz: u32,
+    controller: Controller,
+    kp: f64,
+    kd: f64,
+    stand_to: [f64; NUM_JOINTS],
+    policy_period_s: f64,
+    torque_limit: f64,
+    worker: Box<WorkerPolicy>,
+}
+
+impl PreparedPolicy {
+    /// The file's policy version.
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    /// The file's SHA-256 of its tensors (hex).
+    pub fn sha256(&self) -> &str {
+        &self.sha256
+    }
+}
+
+/// Check a (verified) policy for use on the robot and build its controller and network.
+pub fn prepare_policy(policy: &PolicyFile) -> Result<PreparedPolicy, RuntimeError> {
+    let layout = policy.meta.validate()?;
+    let mlp = Mlp::new(policy)?;
+    let ctl = &policy.meta.control;
+    if ctl.pd_hz < ctl.policy_hz || ctl.pd_hz == 0 || ctl.policy_hz == 0 {
+        return Err(RuntimeError::Config(format!(
+            "pd_hz {} must be ≥ policy_hz {} > 0",
+            ctl.pd_hz, ctl.policy_hz
+        )));
+    }
+    if ctl.kp > crate::a1::wire::KP_MAX as f64 || ctl.kd > crate::a1::wire::KD_MAX as f64 {
+        return Err(RuntimeError::Config("gains exceed the wire range".into()));
+    }
+    let config = controller_config(policy)?;
+    let nominal = policy.meta.nominal_joint_pos;
+    Ok(PreparedPolicy {
+        version: policy.meta.policy_version,
+        sha256: policy.meta.sha256_of_tensors.clone(),
+        pd_hz: ctl.pd_hz,
+        policy_hz: ctl.policy_hz,
+        controller: Controller::new(config),
+        kp: ctl.kp,
+        kd: ctl.kd,
+        stand_to: standing_pose(&config, &nominal),
+        policy_period_s: 1.0 / ctl.policy_hz as f64,
+        torque_limit: ctl.torque_limit,
+        worker: Box::new(WorkerPolicy {
+            mlp,
+            obs: vec![0.0; layout.dim()],
+            layout,
+            nominal,
+        }),
+    })
+}
+
 /// State shared between the threads and with observers.
 #[derive(Debug)]
 pub struct Shared {
@@ -218,6 +309,16 @@ pub struct Shared {
     pub transitions: Mutex<Vec<TransitionEvent>>,
     /// Start of the run.
     pub start: Instant,
+    /// Version (file metadata) of the policy in use.
+    pub policy_version: AtomicU64,
+    /// Policies installed after the start.
+    pub policy_loads: AtomicU64,
+    pending_policy: Mutex<Option<Box<PreparedPolicy>>>,
+    policy_pending: AtomicBool,
+    worker_swap: Mutex<Option<Box<WorkerPolicy>>>,
+    worker_swap_pending: AtomicBool,
+    rates: (u32, u32),
+    log: Option<LogSink>,
 }
 
 impl Shared {
@@ -232,6 +333,50 @@ impl Shared {
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .clone()
+    }
+
+    /// Queue a prepared policy (newest wins); the 1 kHz thread installs it when the FSM
+    /// allows (module doc). Returns the version of a queued policy it replaced. Refused
+    /// when its control rates differ from the running ones.
+    pub fn offer_policy(&self, p: PreparedPolicy) -> Result<Option<u64>, RuntimeError> {
+        if (p.pd_hz, p.policy_hz) != self.rates {
+            return Err(RuntimeError::Config(format!(
+                "policy rates pd {} Hz / policy {} Hz differ from the running {} / {} Hz",
+                p.pd_hz, p.policy_hz, self.rates.0, self.rates.1
+            )));
+        }
+        let mut slot = self
+            .pending_policy
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        let old = slot.replace(Box::new(p)).map(|o| o.version);
+        self.policy_pending.store(true, Ordering::Release);
+        Ok(old)
+    }
+
+    /// Version of the policy waiting to be installed, if any.
+    pub fn pending_policy_version(&self) -> Option<u64> {
+        self.pending_policy
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .as_ref()
+            .map(|p| p.version)
+    }
+
+    /// Run time (s) now.
+    pub fn now_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Put an event (policy loads, refusals) into the run log's `/fsm` channel.
+    pub fn event(&self, level: u8, text: &str) {
+        if let Some(log) = &self.log {
+            log.record(LogRecord::Event(EventRecord::new(
+                self.now_s(),
+                level,
+                text,
+            )));
+        }
     }
 }
 
@@ -311,6 +456,7 @@ pub struct Runtime<D: RobotDriver> {
     last_work_us: f64,
     last_period_us: f64,
     quit: bool,
+    deferred_logged: bool,
 }
 
 /// The 100 Hz side.
@@ -344,6 +490,10 @@ pub struct RunReport {
     pub controller: crate::controller::ControllerStats,
     /// Log records dropped.
     pub log_dropped: u64,
+    /// Version of the policy in use at the end.
+    pub policy_version: u64,
+    /// Policies installed after the start.
+    pub policy_loads: u64,
 }
 
 fn standing_pose(config: &ControllerConfig, nominal: &[f64; NUM_JOINTS]) -> [f64; NUM_JOINTS] {
@@ -388,22 +538,12 @@ pub fn build<D: RobotDriver>(
     mut cfg: RuntimeConfig,
     log: Option<LogSink>,
 ) -> Result<(Runtime<D>, PolicyWorker, Arc<Shared>), RuntimeError> {
-    let layout = policy.meta.validate()?;
-    let mlp = Mlp::new(policy)?;
+    let prepared = prepare_policy(policy)?;
     let ctl = &policy.meta.control;
-    if ctl.pd_hz < ctl.policy_hz || ctl.pd_hz == 0 || ctl.policy_hz == 0 {
-        return Err(RuntimeError::Config(format!(
-            "pd_hz {} must be ≥ policy_hz {} > 0",
-            ctl.pd_hz, ctl.policy_hz
-        )));
-    }
-    if ctl.kp > crate::a1::wire::KP_MAX as f64 || ctl.kd > crate::a1::wire::KD_MAX as f64 {
-        return Err(RuntimeError::Config("gains exceed the wire range".into()));
-    }
-    cfg.safety.policy_period_s = 1.0 / ctl.policy_hz as f64;
-    cfg.safety.torque_limit = ctl.torque_limit;
-    let config = controller_config(policy)?;
-    let controller = Controller::new(config);
+    cfg.safety.policy_period_s = prepared.policy_period_s;
+    cfg.safety.torque_limit = prepared.torque_limit;
+    let config = prepared.controller.config;
+    let controller = prepared.controller;
     let nominal = policy.meta.nominal_joint_pos;
     let robot = RobotState::default();
     let input = PolicyInput {
@@ -438,6 +578,14 @@ pub fn build<D: RobotDriver>(
         status: Mutex::new(status),
         transitions: Mutex::new(Vec::with_capacity(1024)),
         start: Instant::now(),
+        policy_version: AtomicU64::new(prepared.version),
+        policy_loads: AtomicU64::new(0),
+        pending_policy: Mutex::new(None),
+        policy_pending: AtomicBool::new(false),
+        worker_swap: Mutex::new(None),
+        worker_swap_pending: AtomicBool::new(false),
+        rates: (ctl.pd_hz, ctl.policy_hz),
+        log: log.clone(),
     });
     let dt = 1.0 / ctl.pd_hz as f64;
     let mut cmd = LowCmd::init_cmd_data();
@@ -448,7 +596,7 @@ pub fn build<D: RobotDriver>(
         driver,
         commands,
         kin: LegKinematics::new(config.geom),
-        stand_to: standing_pose(&config, &nominal),
+        stand_to: prepared.stand_to,
         controller,
         safety: Safety::new(cfg.safety),
         estimator: Estimator::new(cfg.estimator, config.geom),
@@ -481,15 +629,17 @@ pub fn build<D: RobotDriver>(
         last_work_us: 0.0,
         last_period_us: 0.0,
         quit: false,
+        deferred_logged: false,
         cfg,
         shared: shared.clone(),
         log: log.clone(),
     };
+    let w = *prepared.worker;
     let worker = PolicyWorker {
-        mlp,
-        obs: vec![0.0; layout.dim()],
-        layout,
-        nominal,
+        mlp: w.mlp,
+        obs: w.obs,
+        layout: w.layout,
+        nominal: w.nominal,
         shared: shared.clone(),
         log,
         last_in: 0,
@@ -503,6 +653,23 @@ impl PolicyWorker {
     /// One policy step on the newest input. Returns false when there was no new input or
     /// the policy is stalled (fault injection).
     pub fn step(&mut self) -> bool {
+        if self.shared.worker_swap_pending.load(Ordering::Acquire) {
+            let mut slot = self
+                .shared
+                .worker_swap
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            if let Some(w) = slot.take() {
+                let w = *w;
+                self.mlp = w.mlp;
+                self.layout = w.layout;
+                self.nominal = w.nominal;
+                self.obs = w.obs;
+            }
+            self.shared
+                .worker_swap_pending
+                .store(false, Ordering::Release);
+        }
         if self.shared.hooks.stall_policy.load(Ordering::Relaxed) {
             return false;
         }
@@ -645,6 +812,75 @@ impl<D: RobotDriver> Runtime<D> {
         }
     }
 
+    /// Install the queued policy (called only in Passive or StandUp; a rare event, like a
+    /// transition: the spent box is freed here).
+    fn install_pending_policy(&mut self, now: Instant) {
+        let Ok(mut slot) = self.shared.pending_policy.try_lock() else {
+            return;
+        };
+        let Some(p) = slot.as_ref() else {
+            self.shared.policy_pending.store(false, Ordering::Release);
+            return;
+        };
+        if self.safety.mode() == Mode::StandUp {
+            let same_pose =
+                (0..NUM_JOINTS).all(|j| (p.stand_to[j] - self.stand_to[j]).abs() < 1e-9);
+            if !(same_pose && p.kp == self.kp && p.kd == self.kd) {
+                if !self.deferred_logged {
+                    self.deferred_logged = true;
+                    warn!(
+                        version = p.version,
+                        "policy queued until Passive: its standing pose or gains differ and the stand-up ramp must not jump"
+                    );
+                }
+                return;
+            }
+        }
+        let Some(p) = slot.take() else { return };
+        self.shared.policy_pending.store(false, Ordering::Release);
+        drop(slot);
+        self.deferred_logged = false;
+        let p = *p;
+        self.controller = p.controller;
+        self.last_clamped = 0;
+        self.kp = p.kp;
+        self.kd = p.kd;
+        self.stand_to = p.stand_to;
+        self.safety.config.policy_period_s = p.policy_period_s;
+        self.safety.config.torque_limit = p.torque_limit;
+        self.cfg.safety.policy_period_s = p.policy_period_s;
+        self.cfg.safety.torque_limit = p.torque_limit;
+        {
+            let mut w = self
+                .shared
+                .worker_swap
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            *w = Some(p.worker);
+            self.shared
+                .worker_swap_pending
+                .store(true, Ordering::Release);
+        }
+        self.shared
+            .policy_version
+            .store(p.version, Ordering::Relaxed);
+        self.shared.policy_loads.fetch_add(1, Ordering::Relaxed);
+        let t = self.elapsed(now);
+        info!(version = p.version, sha256 = %p.sha256, mode = self.safety.mode().name(), "policy installed");
+        if let Some(log) = &self.log {
+            log.record(LogRecord::Event(EventRecord::fmt(
+                t,
+                2,
+                format_args!(
+                    "policy v{} installed in {} (sha256 {})",
+                    p.version,
+                    self.safety.mode().name(),
+                    p.sha256
+                ),
+            )));
+        }
+    }
+
     fn state_fresh(&self, now: Instant) -> bool {
         self.state_at.is_some_and(|t| {
             now.saturating_duration_since(t).as_secs_f64() <= self.cfg.safety.state_timeout_s
@@ -652,6 +888,10 @@ impl<D: RobotDriver> Runtime<D> {
     }
 
     fn request(&mut self, now: Instant, req: Request) {
+        if req == Request::Walk && self.shared.worker_swap_pending.load(Ordering::Acquire) {
+            warn!("walk refused: the policy thread has not switched to the new policy yet");
+            return;
+        }
         let t = self.elapsed(now);
         let ok = self.state_fresh(now);
         match self.safety.request(req, t, ok) {
@@ -745,12 +985,18 @@ impl<D: RobotDriver> Runtime<D> {
             self.request(now, Request::Stop);
             self.quit = true;
         }
+        if self.shared.policy_pending.load(Ordering::Acquire) && self.safety.may_load_policy() {
+            self.install_pending_policy(now);
+        }
         if self.cfg.autostart {
             match self.safety.mode() {
                 Mode::Passive if self.state_fresh(now) && self.safety.transitions == 0 => {
                     self.request(now, Request::Stand)
                 }
-                Mode::StandUp if self.safety.stand_up_progress(t) >= 1.0 => {
+                Mode::StandUp
+                    if self.safety.stand_up_progress(t) >= 1.0
+                        && !self.shared.worker_swap_pending.load(Ordering::Acquire) =>
+                {
                     self.request(now, Request::Walk)
                 }
                 _ => {}
@@ -961,6 +1207,8 @@ impl<D: RobotDriver> Runtime<D> {
             driver: self.driver.stats(),
             controller: self.controller.stats,
             log_dropped: self.log.as_ref().map_or(0, |l| l.dropped()),
+            policy_version: shared.policy_version.load(Ordering::Relaxed),
+            policy_loads: shared.policy_loads.load(Ordering::Relaxed),
         }
     }
 

@@ -13,9 +13,15 @@
 //! [`PolicyFile::from_bytes`], which checks the tensors' SHA-256. Each failure has its own
 //! [`SigningError`] variant with a readable reason. Keys are generated from the operating
 //! system's randomness (`/dev/urandom`), so no extra dependency is needed.
+//!
+//! The primitives (hex, detached sign, strict verify) are `broker::signing`'s — one Ed25519
+//! implementation for the learner, the actors and the robot. [`check_policy_message`] checks
+//! a policy that arrived over zenoh (`broker::msg::Policy`: signature and signer key id in
+//! the message) against the robot's trusted keys, then the SHA-256, exactly like a file.
 
 use crate::policy::{PolicyError, PolicyFile};
-use ed25519_dalek::{Signature, Signer, SigningKey, VerifyingKey};
+use broker::signing as wire;
+use ed25519_dalek::{Signature, SigningKey, VerifyingKey};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -41,6 +47,12 @@ pub enum SigningError {
     /// The signature does not verify with this key.
     #[error("signature verification failed (wrong key or modified file)")]
     BadSignature,
+    /// A policy message without a signature.
+    #[error("policy is unsigned")]
+    Unsigned,
+    /// A policy message signed by a key the robot does not trust.
+    #[error("policy signed by an untrusted key {0}")]
+    UntrustedKey(String),
     /// No signature but one is required.
     #[error("no signature file {0} (use --insecure-no-signature only for rehearsal)")]
     MissingSignature(PathBuf),
@@ -60,42 +72,61 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SigningError + '_ {
 }
 
 /// Lower-case hex.
-pub fn to_hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
+pub use broker::signing::to_hex;
 
-/// Parse hex into exactly `N` bytes.
+/// Parse hex (whitespace ignored) into exactly `N` bytes.
 pub fn from_hex<const N: usize>(s: &str, what: &'static str) -> Result<[u8; N], SigningError> {
-    let s = s.trim();
-    let bad = |why: String| SigningError::Malformed { what, why };
-    if s.len() != 2 * N || !s.is_ascii() {
-        return Err(bad(format!(
-            "expected {} hex digits, got {}",
-            2 * N,
-            s.len()
-        )));
-    }
-    let mut out = [0u8; N];
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = u8::from_str_radix(&s[2 * i..2 * i + 2], 16)
-            .map_err(|_| bad(format!("not hex at digit {}", 2 * i)))?;
-    }
-    Ok(out)
+    wire::hex_bytes::<N>(s).map_err(|why| SigningError::Malformed { what, why })
 }
 
 /// Sign policy bytes.
 pub fn sign(policy_bytes: &[u8], key: &SigningKey) -> Signature {
-    key.sign(policy_bytes)
+    Signature::from_bytes(&wire::sign_detached(key, policy_bytes))
 }
 
-/// Verify policy bytes against a detached signature and a public key.
+/// Verify policy bytes against a detached signature and a public key (strict).
 pub fn verify(
     policy_bytes: &[u8],
     sig: &Signature,
     key: &VerifyingKey,
 ) -> Result<(), SigningError> {
-    key.verify_strict(policy_bytes, sig)
+    wire::verify_detached(policy_bytes, &sig.to_bytes(), key.as_bytes())
         .map_err(|_| SigningError::BadSignature)
+}
+
+/// What the robot calls for a policy that arrived over zenoh: the message's Ed25519
+/// signature must verify with its signer key id and that key must be one of `trusted`
+/// (`broker::signing::verify`), then the file is parsed and its tensors' SHA-256 checked.
+pub fn check_policy_message(
+    policy: &broker::msg::Policy,
+    trusted: &[[u8; 32]],
+) -> Result<PolicyFile, SigningError> {
+    wire::verify(policy, trusted).map_err(|e| match e {
+        wire::SigningError::Unsigned => SigningError::Unsigned,
+        wire::SigningError::UntrustedKey(k) => SigningError::UntrustedKey(k),
+        wire::SigningError::BadSignature => SigningError::BadSignature,
+        wire::SigningError::BadKey(why) => SigningError::Malformed {
+            what: "signer key id",
+            why,
+        },
+        wire::SigningError::Io { path, source } => SigningError::Io { path, err: source },
+    })?;
+    Ok(PolicyFile::from_bytes(&policy.file)?)
+}
+
+/// A trusted public key given on the command line: a key file (64 hex digits, as written
+/// by `deploy keygen` / printed by `learner pubkey`) or the 64 hex digits themselves.
+pub fn parse_trusted_key(arg: &str) -> Result<[u8; 32], SigningError> {
+    let path = Path::new(arg);
+    if path.is_file() {
+        return Ok(read_public_key(path)?.to_bytes());
+    }
+    let raw = from_hex::<32>(arg, "trusted key (neither a file nor 64 hex digits)")?;
+    VerifyingKey::from_bytes(&raw).map_err(|e| SigningError::Malformed {
+        what: "trusted key",
+        why: e.to_string(),
+    })?;
+    Ok(raw)
 }
 
 /// A new key from the OS's randomness.

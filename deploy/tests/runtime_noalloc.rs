@@ -1,12 +1,13 @@
 //! The 1 kHz tick (`Runtime::tick_at`) and the policy step (`PolicyWorker::step`) do not
 //! allocate in steady state: counting global allocator over 3000 Policy-mode ticks with a
 //! state every tick, a policy output every 10 ticks, operator commands (velocity, h, g_c)
-//! and the MCAP log channel (full → drop path included). This binary holds this single
+//! (from a channel and from the zenoh command queue, merged) and the MCAP log channel (full →
+//! drop path included); a policy queued while walking is not installed and costs nothing. This binary holds this single
 //! test; allocations are counted only while `tick_at` / `step` run (the test's own
 //! channel sends and state injections are outside); no tracing subscriber is installed.
 
 use deploy::a1::{DryRunDriver, LowState, RobotDriver};
-use deploy::command::{ChannelCommands, Command};
+use deploy::command::{robot_commands, ChannelCommands, Command, CommandSource, MergedCommands};
 use deploy::obs::ObsSpace;
 use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
 use deploy::runlog::LogSink;
@@ -73,10 +74,13 @@ fn tick_and_policy_step_do_not_allocate() {
         obs_std: vec![1.0; d],
     };
     let (tx, src) = ChannelCommands::new();
+    let (ztx, zsrc) = robot_commands(8);
+    let sources: Vec<Box<dyn CommandSource>> = vec![Box::new(src), Box::new(zsrc)];
+    let src = MergedCommands(sources);
     let (sink, _rx) = LogSink::channel(500);
     let mut cfg = RuntimeConfig::default();
     cfg.safety.stand_up_s = 0.05;
-    let (mut rt, mut worker, _shared) =
+    let (mut rt, mut worker, shared) =
         runtime::build(DryRunDriver::new(), &policy, Box::new(src), cfg, Some(sink)).unwrap();
     let t0 = Instant::now();
     let mut k = 0u32;
@@ -113,8 +117,19 @@ fn tick_and_policy_step_do_not_allocate() {
     run(&mut rt, &mut worker, 1000, &mut q);
     assert_eq!(rt.mode(), Mode::Policy);
 
+    shared
+        .offer_policy(runtime::prepare_policy(&policy).unwrap())
+        .unwrap();
     let before = ALLOCS.load(Ordering::SeqCst);
     for i in 0..3 {
+        assert!(ztx.offer(broker::RobotCommand {
+            vx: 0.2,
+            vy: 0.1,
+            yaw_rate: 0.0,
+            h: 0.27,
+            g_c: 0.08,
+            stop: false,
+        }));
         tx.send(Command::Velocity([0.3, 0.0, 0.1 * i as f64]))
             .unwrap();
         tx.send(Command::Height(0.28 - 0.01 * i as f64)).unwrap();
@@ -123,6 +138,13 @@ fn tick_and_policy_step_do_not_allocate() {
     }
     let after = ALLOCS.load(Ordering::SeqCst);
     assert_eq!(rt.mode(), Mode::Policy, "no fault during the measurement");
+    assert_eq!(
+        shared.policy_loads.load(Ordering::SeqCst),
+        0,
+        "not while walking"
+    );
+    assert!(shared.pending_policy_version().is_some());
+    assert_eq!(ztx.counters.queued.load(Ordering::SeqCst), 3);
     assert!(rt.driver().stats().sent >= 4000);
     assert_eq!(
         after - before,

@@ -24,6 +24,9 @@ use deploy::{NUM_JOINTS, NUM_LEGS};
 use mcap::records::MessageHeader;
 use mcap::{WriteOptions, Writer};
 use plotters::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -31,9 +34,6 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::sync::Arc;
 use thiserror::Error;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 /// Evaluation errors.
 #[derive(Debug, Error)]
@@ -286,8 +286,7 @@ pub fn env_config_for(
     }
     cfg.validate()
         .map_err(|e| EvalError::Config(e.to_string()))?;
-    if spec.seeds == 0 || !(spec.duration_s > spec.measure_from_s && spec.measure_from_s >= 0.0)
-    {
+    if spec.seeds == 0 || !(spec.duration_s > spec.measure_from_s && spec.measure_from_s >= 0.0) {
         return Err(EvalError::Config(
             "need seeds ≥ 1 and 0 ≤ measure_from_s < duration_s".into(),
         ));
@@ -506,7 +505,18 @@ pub fn evaluate(
 pub fn table_header() -> String {
     format!(
         "{:>6} {:>6} {:>6} {:>5} | {:>6} {:>6} {:>6} {:>5} {:>5} {:>6} {:>6} {:>6} {:>5}",
-        "vx*", "vy*", "wz*", "load", "vx", "vy", "wz", "falls", "DF", "T (s)", "h (m)", "g (m)",
+        "vx*",
+        "vy*",
+        "wz*",
+        "load",
+        "vx",
+        "vy",
+        "wz",
+        "falls",
+        "DF",
+        "T (s)",
+        "h (m)",
+        "g (m)",
         "CoT"
     )
 }
@@ -562,9 +572,19 @@ pub fn write_mcap(rec: &Recording, path: &Path) -> Result<(), EvalError> {
     });
     let generic = |title: &str| serde_json::json!({"title": title, "type": "object"});
     let tf = add_json_channel(&mut w, "/tf", "foxglove.FrameTransforms", tf_schema)?;
-    let js = add_json_channel(&mut w, "/joint_states", "cpgrl.JointStates", generic("cpgrl.JointStates"))?;
+    let js = add_json_channel(
+        &mut w,
+        "/joint_states",
+        "cpgrl.JointStates",
+        generic("cpgrl.JointStates"),
+    )?;
     let cpg = add_json_channel(&mut w, "/cpg", "cpgrl.CpgState", generic("cpgrl.CpgState"))?;
-    let foot = add_json_channel(&mut w, "/foot", "cpgrl.FootTargets", generic("cpgrl.FootTargets"))?;
+    let foot = add_json_channel(
+        &mut w,
+        "/foot",
+        "cpgrl.FootTargets",
+        generic("cpgrl.FootTargets"),
+    )?;
     for (seq, f) in rec.frames.iter().enumerate() {
         let ns = (f.t * 1e9) as u64;
         let stamp = serde_json::json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000});
@@ -638,7 +658,11 @@ pub fn plot_cpg(rec: &Recording, t0: f64, path: &Path) -> Result<(), EvalError> 
     type Get = fn(&Frame, usize) -> f64;
     let series: [(&str, Get, (f64, f64)); 2] = [
         ("CPG amplitude r", |f, l| f.r[l], (0.9, 2.1)),
-        ("CPG phase θ (rad)", |f, l| f.theta[l], (0.0, std::f64::consts::TAU)),
+        (
+            "CPG phase θ (rad)",
+            |f, l| f.theta[l],
+            (0.0, std::f64::consts::TAU),
+        ),
     ];
     for (area, (name, get, (lo, hi))) in areas.iter().zip(series) {
         let mut chart = ChartBuilder::on(area)
@@ -685,7 +709,9 @@ pub fn plot_foot_xz(rec: &Recording, t0: f64, span: f64, path: &Path) -> Result<
         .filter(|f| f.t >= t0 && f.t <= t0 + span)
         .collect();
     if frames.is_empty() {
-        return Err(EvalError::Plot(format!("no frames in [{t0}, {t0} + {span} s]")));
+        return Err(EvalError::Plot(format!(
+            "no frames in [{t0}, {t0} + {span} s]"
+        )));
     }
     let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
@@ -706,7 +732,10 @@ pub fn plot_foot_xz(rec: &Recording, t0: f64, span: f64, path: &Path) -> Result<
         let (xlo, xhi) = xs.fold((-0.1f64, 0.1f64), |(a, b), x| (a.min(x), b.max(x)));
         let (zlo, zhi) = zs.fold((-0.35f64, -0.15f64), |(a, b), z| (a.min(z), b.max(z)));
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("{} foot, hip frame", LEG_NAMES[l]), ("sans-serif", 20))
+            .caption(
+                format!("{} foot, hip frame", LEG_NAMES[l]),
+                ("sans-serif", 20),
+            )
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(55)
@@ -726,7 +755,10 @@ pub fn plot_foot_xz(rec: &Recording, t0: f64, span: f64, path: &Path) -> Result<
                 PathElement::new(vec![(x, y), (x + 20, y)], LEG_COLORS[l].stroke_width(2))
             });
         chart
-            .draw_series(des.iter().map(|&(x, z)| Circle::new((x, z), 1, BLACK.filled())))
+            .draw_series(
+                des.iter()
+                    .map(|&(x, z)| Circle::new((x, z), 1, BLACK.filled())),
+            )
             .map_err(perr)?
             .label("CPG desired (dotted)")
             .legend(|(x, y)| Circle::new((x + 10, y), 2, BLACK.filled()));
@@ -784,7 +816,9 @@ pub fn plot_load_sweep(
             .draw_series(LineSeries::new(v.clone(), color.stroke_width(2)))
             .map_err(perr)?
             .label(name.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
         chart
             .draw_series(pts.iter().zip(&v).map(|(&(_, vx, _), &(l, y))| {
                 if vx.is_finite() {

@@ -205,11 +205,23 @@ pub fn read_csv(path: &Path) -> Result<Vec<IterationMetrics>, MetricsError> {
     for (k, line) in lines.enumerate() {
         let vals: Vec<&str> = line.split(',').collect();
         if vals.len() != header.len() {
-            return Err(bad(format!("{}: row {} has {} columns, header {}", path.display(), k + 2, vals.len(), header.len())));
+            return Err(bad(format!(
+                "{}: row {} has {} columns, header {}",
+                path.display(),
+                k + 2,
+                vals.len(),
+                header.len()
+            )));
         }
         let mut m = IterationMetrics::default();
         for (h, v) in header.iter().zip(&vals) {
-            let x: f64 = v.parse().map_err(|_| bad(format!("{}: row {}: `{v}` is not a number", path.display(), k + 2)))?;
+            let x: f64 = v.parse().map_err(|_| {
+                bad(format!(
+                    "{}: row {}: `{v}` is not a number",
+                    path.display(),
+                    k + 2
+                ))
+            })?;
             match *h {
                 "iteration" => m.iteration = x as u64,
                 "policy_version" => m.policy_version = x as u64,

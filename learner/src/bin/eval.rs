@@ -130,17 +130,20 @@ fn parse_change(s: &str) -> Result<Change> {
         o => bail!("change `{s}`: unknown parameter `{o}` (h or g_c)"),
     };
     Ok(Change {
-        t_s: p[0].parse().with_context(|| format!("change `{s}`: time"))?,
+        t_s: p[0]
+            .parse()
+            .with_context(|| format!("change `{s}`: time"))?,
         param,
-        value: p[2].parse().with_context(|| format!("change `{s}`: value"))?,
+        value: p[2]
+            .parse()
+            .with_context(|| format!("change `{s}`: value"))?,
     })
 }
 
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -151,7 +154,10 @@ fn main() -> Result<()> {
             .build_global()
             .context("thread pool")?;
     }
-    let policy_path = cli.policy.clone().unwrap_or_else(|| PathBuf::from("zero_policy"));
+    let policy_path = cli
+        .policy
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("zero_policy"));
     let policy = if cli.zero_policy {
         let layout = actor::env::obs_layout(
             deploy::obs::ObsSpace::Full,
