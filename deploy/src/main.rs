@@ -16,6 +16,8 @@
 //! Passive or StandUp (queued while walking or damping). Refused policies are logged with
 //! the reason and counted in the final JSON line (`"zenoh"`).
 //!
+//! Logs go to stderr (`RUST_LOG`, default `info`); stdout carries the JSON results.
+//!
 //! `deploy keygen --out key` writes `key` (secret seed, 0600) and `key.pub`;
 //! `deploy sign --key key --policy p.safetensors` writes `p.safetensors.sig`.
 //!
@@ -250,9 +252,11 @@ fn first_policy(link: &RobotLink, wait: Option<f64>, log: Option<&RunLog>) -> Re
     }
 }
 
-/// Hand later zenoh policies to the runtime until quit.
+/// Hand later zenoh policies to the runtime until quit (an identical file, or an older
+/// header version than the newest offered, is skipped: newest wins).
 fn feed_policies(link: &RobotLink, shared: &runtime::Shared, mut current_sha: String) {
     use std::sync::atomic::Ordering;
+    let mut newest: Option<u64> = None;
     while !shared.hooks.quit.load(Ordering::Relaxed) {
         let ev = match link.recv_event(std::time::Duration::from_millis(50)) {
             Ok(ev) => ev,
@@ -269,6 +273,11 @@ fn feed_policies(link: &RobotLink, shared: &runtime::Shared, mut current_sha: St
                     tracing::debug!(key = %p.key, "policy already in use");
                     continue;
                 }
+                if newest.is_some_and(|v| p.header_version < v) {
+                    tracing::info!(key = %p.key, version = p.header_version, newest = ?newest, "older policy ignored");
+                    continue;
+                }
+                newest = Some(p.header_version);
                 match runtime::prepare_policy(&p.file).and_then(|pp| shared.offer_policy(pp)) {
                     Ok(replaced) => {
                         let mode = shared.status().mode;
@@ -437,8 +446,14 @@ fn watch_ctrl_c(shared: std::sync::Arc<runtime::Shared>) {
 }
 
 fn main() -> Result<()> {
+    // Logs on stderr (default `info`, zenoh's own at `warn`; `RUST_LOG` overrides), so
+    // stdout carries only the machine-readable JSON results.
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
         .init();
     match Cli::parse().cmd {
         Cmd::Inspect { policy, obs } => {

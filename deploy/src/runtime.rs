@@ -318,7 +318,9 @@ pub struct Shared {
     worker_swap: Mutex<Option<Box<WorkerPolicy>>>,
     worker_swap_pending: AtomicBool,
     rates: (u32, u32),
-    log: Option<LogSink>,
+    /// Dropped at the end of [`Runtime::run`] so the log writer can finish while observers
+    /// still hold the `Shared`.
+    log: Mutex<Option<LogSink>>,
 }
 
 impl Shared {
@@ -370,7 +372,7 @@ impl Shared {
 
     /// Put an event (policy loads, refusals) into the run log's `/fsm` channel.
     pub fn event(&self, level: u8, text: &str) {
-        if let Some(log) = &self.log {
+        if let Some(log) = &*self.log.lock().unwrap_or_else(|e| e.into_inner()) {
             log.record(LogRecord::Event(EventRecord::new(
                 self.now_s(),
                 level,
@@ -585,7 +587,7 @@ pub fn build<D: RobotDriver>(
         worker_swap: Mutex::new(None),
         worker_swap_pending: AtomicBool::new(false),
         rates: (ctl.pd_hz, ctl.policy_hz),
-        log: log.clone(),
+        log: Mutex::new(log.clone()),
     });
     let dt = 1.0 / ctl.pd_hz as f64;
     let mut cmd = LowCmd::init_cmd_data();
@@ -1195,6 +1197,7 @@ impl<D: RobotDriver> Runtime<D> {
             std::thread::sleep(period);
         }
         shared.hooks.quit.store(true, Ordering::Relaxed);
+        *shared.log.lock().unwrap_or_else(|e| e.into_inner()) = None;
         let inference = match policy {
             Ok(h) => h.join().unwrap_or_else(|_| Histogram::new(1)),
             Err(_) => Histogram::new(1),

@@ -40,3 +40,44 @@ fn parses_and_clamps() {
     );
     assert_eq!(l.clamp(Command::Stop), Command::Stop);
 }
+
+/// The zenoh command key's `RobotCommand`: stop → only Stop; otherwise velocity, h and g_c,
+/// which the runtime clamps to the trained ranges; a full queue drops and counts.
+#[test]
+fn robot_commands_expand_clamp_and_drop() {
+    use deploy::command::{expand_robot_command, robot_commands, CommandSource};
+    let rc = broker::RobotCommand {
+        vx: 3.0,
+        vy: -0.5,
+        yaw_rate: 0.25,
+        h: 0.5,
+        g_c: -0.1,
+        stop: false,
+    };
+    let mut out = [Command::Stop; 3];
+    assert_eq!(expand_robot_command(&rc, &mut out), 3);
+    let l = CommandLimits::default();
+    let clamped: Vec<Command> = out.iter().map(|c| l.clamp(*c)).collect();
+    assert_eq!(
+        clamped,
+        vec![
+            Command::Velocity([1.0, -0.5, 0.25]),
+            Command::Height(0.32),
+            Command::Clearance(0.0)
+        ]
+    );
+    let stop = broker::RobotCommand { stop: true, ..rc };
+    assert_eq!(expand_robot_command(&stop, &mut out), 1);
+    assert_eq!(out[0], Command::Stop);
+
+    let (tx, mut src) = robot_commands(2);
+    assert!(tx.offer(rc));
+    assert!(tx.offer(stop));
+    assert!(!tx.offer(rc), "third does not fit");
+    let got: Vec<Command> = std::iter::from_fn(|| src.poll()).collect();
+    assert_eq!(got.len(), 4);
+    assert_eq!(got[3], Command::Stop);
+    use std::sync::atomic::Ordering;
+    assert_eq!(tx.counters.queued.load(Ordering::SeqCst), 2);
+    assert_eq!(tx.counters.dropped_full.load(Ordering::SeqCst), 1);
+}
