@@ -231,7 +231,7 @@ mod tests {
             let mut c = [false; NUM_LEGS];
             for l in 0..NUM_LEGS {
                 let ph = (t / period + [0.0, 0.5, 0.5, 0.0][l] + 0.05).fract();
-                c[l] = ph < sf && !(k % 50 == 17);
+                c[l] = ph < sf && k % 50 != 17;
             }
             g.push(t, c, [0.05; NUM_LEGS]);
             raw.push(t, c, [0.05; NUM_LEGS]);

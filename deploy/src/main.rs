@@ -69,7 +69,7 @@ enum Cmd {
         obs: Option<String>,
     },
     /// Run a policy on the robot (or a simulated one).
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Generate an Ed25519 key pair for signing policies.
     Keygen {
         /// Secret key path (`<out>.pub` gets the public key).
@@ -491,7 +491,7 @@ fn main() -> Result<()> {
                 a
             );
         }
-        Cmd::Run(a) => run(a)?,
+        Cmd::Run(a) => run(*a)?,
         Cmd::Keygen { out } => {
             let key = signing::generate_key()?;
             let pubp = signing::write_keypair(&key, &out)
