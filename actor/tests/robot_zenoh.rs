@@ -414,8 +414,10 @@ fn zenoh_policy_refusals_walk_height_and_stop() {
     let t = sim.last_truth().unwrap();
     eprintln!("trunk z {z_before:.3} → {:.3} after h 0.22", t.pos[2]);
     assert!(!t.fallen);
+    // Same band as robot_runtime's h test (trunk ≈ h + 0.02, sagging under load), and a
+    // clear drop from the 0.30 stance.
     assert!(
-        t.pos[2] < z_before - 0.04,
+        t.pos[2] < 0.22 + 0.05 && t.pos[2] < z_before - 0.02,
         "trunk did not lower: {z_before} → {}",
         t.pos[2]
     );

@@ -152,7 +152,7 @@ pub trait CommandSource: Send {
     fn poll(&mut self) -> Option<Command>;
 }
 
-/// Commands sent through a channel (tests, other threads, a future zenoh subscriber).
+/// Commands sent through a channel (tests, other threads).
 #[derive(Debug)]
 pub struct ChannelCommands(pub mpsc::Receiver<Command>);
 
