@@ -324,7 +324,7 @@ pub fn evaluate(
     let t0 = std::time::Instant::now();
     let cfg = env_config_for(policy, base, spec)?;
     let (obs_space, action) = (cfg.obs, cfg.action_space);
-    let model = RobotModel::from_urdf_file(&actor::resolve_path(&cfg.urdf))
+    let model = RobotModel::from_urdf_file(actor::resolve_path(&cfg.urdf))
         .map_err(|e| EvalError::Robot(e.to_string()))?;
     let n = spec.seeds;
     let mut batch = EnvBatch::new(Arc::new(cfg.clone()), Arc::new(model), n, 0, spec.seed);
@@ -773,10 +773,13 @@ pub fn plot_foot_xz(rec: &Recording, t0: f64, span: f64, path: &Path) -> Result<
     Ok(())
 }
 
+/// One named load sweep: (load kg, vx, falls) per point.
+pub type LoadSeries = (String, Vec<(f64, f64, usize)>);
+
 /// Fig. 6: mean forward velocity against added load, one series per named sweep; a fallen
 /// point (every seed fell) is drawn at 0 with a cross.
 pub fn plot_load_sweep(
-    series: &[(String, Vec<(f64, f64, usize)>)],
+    series: &[LoadSeries],
     command_vx: f64,
     path: &Path,
 ) -> Result<(), EvalError> {

@@ -17,6 +17,7 @@ fn check(fused: bool) {
         actor_hidden_dims: vec![6, 5],
         critic_hidden_dims: vec![7],
         init_noise_std: 0.7,
+        ..ModelConfig::default()
     };
     let (d, a, m) = (4, 3, 32);
     let model = ActorCritic::new(d, a, &mcfg, &mut rng, DType::F64, &dev).unwrap();

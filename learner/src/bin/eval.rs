@@ -112,7 +112,7 @@ fn parse_loads(s: &str) -> Result<Vec<f64>> {
         .map(|x| x.trim().parse::<f64>())
         .collect::<Result<_, _>>()
         .with_context(|| format!("loads `{s}`"))?;
-    if v.len() != 3 || !(v[2] > 0.0) || v[1] < v[0] || v[0] < 0.0 {
+    if v.len() != 3 || v[2].is_nan() || v[2] <= 0.0 || v[1] < v[0] || v[0] < 0.0 {
         bail!("loads must be from:to:step with 0 ≤ from ≤ to and step > 0");
     }
     let n = ((v[1] - v[0]) / v[2] + 1e-9).floor() as usize;
