@@ -138,6 +138,12 @@ impl TrainConfig {
         if self.save_interval == 0 {
             return bad("save_interval must be ≥ 1");
         }
+        let per = &self.ppo.model.init_noise_std_per_action;
+        if !per.is_empty()
+            && (per.len() != NUM_ACTIONS || per.iter().any(|s| !s.is_finite() || *s <= 0.0))
+        {
+            return bad("ppo.model.init_noise_std_per_action needs 12 finite values > 0");
+        }
         if self.name.is_empty() || self.name.contains(['/', '\\']) {
             return bad("name must be a plain non-empty string");
         }

@@ -1,0 +1,41 @@
+//! Every shipped training config parses, validates and builds its model; unknown keys
+//! and inconsistent sizes are refused.
+
+use learner::runner::TrainConfig;
+
+#[test]
+fn shipped_train_configs_are_valid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/train");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).expect("configs/train") {
+        let p = e.expect("entry").path();
+        if p.extension().and_then(|x| x.to_str()) != Some("toml") {
+            continue;
+        }
+        let c = TrainConfig::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let per = &c.ppo.model.init_noise_std_per_action;
+        assert!(per.is_empty() || per.len() == 12, "{}", p.display());
+        assert!(per.iter().all(|s| *s > 0.0), "{}", p.display());
+        n += 1;
+    }
+    assert!(
+        n >= 2,
+        "expected forward.toml and forward_cpu.toml, found {n}"
+    );
+}
+
+#[test]
+fn unknown_keys_are_refused() {
+    let s = "name = \"x\"\n[ppo]\nvalue_warmup = 3\n";
+    let err = TrainConfig::from_toml_str(s).unwrap_err().to_string();
+    assert!(err.contains("value_warmup"), "{err}");
+    let s = "[ppo.model]\ninit_noise_std_per_actions = [1.0]\n";
+    assert!(TrainConfig::from_toml_str(s).is_err());
+}
+
+#[test]
+fn per_action_std_is_checked() {
+    let s = "[ppo.model]\ninit_noise_std_per_action = [0.3, 0.3]\n";
+    let err = TrainConfig::from_toml_str(s).unwrap_err().to_string();
+    assert!(err.contains("init_noise_std_per_action"), "{err}");
+}
