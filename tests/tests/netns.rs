@@ -1,16 +1,21 @@
-//! Two "hosts" in network namespaces joined by a veth pair (10.77.<k>.1 ↔ 10.77.<k>.2):
-//! router + learner on one, two actors on the other, all over the veth link. Then a
-//! partition longer than the lease (`ip link set … down` in the actor host): the actors leave
-//! liveliness, and after the link comes back they reconnect and training continues.
-//! Skipped, with a message, where network namespaces cannot be created (needs root).
+//! Four "hosts" in their own network namespaces — router, learner, actor 0, actor 1 —
+//! each joined by a veth pair to a bridge in a fifth namespace (10.77.<k>.1–4/24), all
+//! traffic over TCP across the bridge. Then a partition longer than the lease (both actor
+//! hosts' links down): the actors leave liveliness, and after the links come back they
+//! reconnect and training continues. Skipped, with a message, where network namespaces
+//! cannot be created (needs root).
 
 use cpgrl_e2e::*;
 use std::process::Command;
 use std::time::Duration;
 
+/// The hosts, in address order (10.77.<k>.1 is the router).
+const HOSTS: [&str; 4] = ["router", "learner", "actor0", "actor1"];
+
 struct Netns {
-    a: String,
-    b: String,
+    hub: String,
+    hosts: Vec<String>,
+    tag: u32,
 }
 
 fn ip(args: &[&str]) -> bool {
@@ -23,52 +28,78 @@ fn ip(args: &[&str]) -> bool {
 
 impl Netns {
     fn create(tag: u32) -> Option<Netns> {
-        let (a, b) = (format!("cpgrl-a-{tag}"), format!("cpgrl-b-{tag}"));
-        if !ip(&["netns", "add", &a]) {
+        let hub = format!("cpgrl-hub-{tag}");
+        if !ip(&["netns", "add", &hub]) {
             return None;
         }
-        let n = Netns { a, b };
+        // From here on, Drop removes whatever was created, even on failure.
+        let mut n = Netns {
+            hub,
+            hosts: Vec::new(),
+            tag,
+        };
         let sub = tag % 200 + 20;
-        let (va, vb) = (format!("cva{tag}"), format!("cvb{tag}"));
-        let ok = ip(&["netns", "add", &n.b])
-            && ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])
-            && ip(&["link", "set", &va, "netns", &n.a])
-            && ip(&["link", "set", &vb, "netns", &n.b])
-            && ip(&[
-                "-n",
-                &n.a,
-                "addr",
-                "add",
-                &format!("10.77.{sub}.1/24"),
-                "dev",
-                &va,
-            ])
-            && ip(&[
-                "-n",
-                &n.b,
-                "addr",
-                "add",
-                &format!("10.77.{sub}.2/24"),
-                "dev",
-                &vb,
-            ])
-            && ip(&["-n", &n.a, "link", "set", &va, "up"])
-            && ip(&["-n", &n.b, "link", "set", &vb, "up"])
-            && ip(&["-n", &n.a, "link", "set", "lo", "up"])
-            && ip(&["-n", &n.b, "link", "set", "lo", "up"]);
+        let mut ok = ip(&["-n", &n.hub, "link", "add", "br0", "type", "bridge"])
+            && ip(&["-n", &n.hub, "link", "set", "br0", "up"]);
+        for (k, h) in HOSTS.iter().enumerate() {
+            if !ok {
+                break;
+            }
+            let ns = format!("cpgrl-{h}-{tag}");
+            ok = ip(&["netns", "add", &ns]);
+            if !ok {
+                break;
+            }
+            n.hosts.push(ns.clone());
+            let (v, p) = (n.veth(k), format!("cp{k}-{tag}"));
+            ok = ip(&["link", "add", &v, "type", "veth", "peer", "name", &p])
+                && ip(&["link", "set", &v, "netns", &ns])
+                && ip(&["link", "set", &p, "netns", &n.hub])
+                && ip(&["-n", &n.hub, "link", "set", &p, "master", "br0"])
+                && ip(&["-n", &n.hub, "link", "set", &p, "up"])
+                && ip(&[
+                    "-n",
+                    &ns,
+                    "addr",
+                    "add",
+                    &format!("10.77.{sub}.{}/24", k + 1),
+                    "dev",
+                    &v,
+                ])
+                && ip(&["-n", &ns, "link", "set", &v, "up"])
+                && ip(&["-n", &ns, "link", "set", "lo", "up"]);
+        }
         ok.then_some(n)
+    }
+
+    /// The host-side interface of host `k`.
+    fn veth(&self, k: usize) -> String {
+        format!("cv{k}-{}", self.tag)
+    }
+
+    fn set_link(&self, k: usize, up: bool) -> bool {
+        ip(&[
+            "-n",
+            &self.hosts[k],
+            "link",
+            "set",
+            &self.veth(k),
+            if up { "up" } else { "down" },
+        ])
     }
 }
 
 impl Drop for Netns {
     fn drop(&mut self) {
-        ip(&["netns", "del", &self.a]);
-        ip(&["netns", "del", &self.b]);
+        for h in &self.hosts {
+            ip(&["netns", "del", h]);
+        }
+        ip(&["netns", "del", &self.hub]);
     }
 }
 
 #[test]
-fn two_hosts_over_veth_survive_a_partition_longer_than_the_lease() {
+fn router_learner_and_actors_on_own_hosts_survive_a_partition_longer_than_the_lease() {
     let _g = serial();
     let tag = std::process::id() % 10_000;
     let Some(ns) = Netns::create(tag) else {
@@ -93,7 +124,7 @@ fn two_hosts_over_veth_survive_a_partition_longer_than_the_lease() {
         "router",
         ipbin,
         &in_ns(
-            &ns.a,
+            &ns.hosts[0],
             &b.broker,
             &["--listen", &endpoint, "--lease-ms", "1000"],
         ),
@@ -104,7 +135,7 @@ fn two_hosts_over_veth_survive_a_partition_longer_than_the_lease() {
         "learner",
         ipbin,
         &in_ns(
-            &ns.a,
+            &ns.hosts[1],
             &b.learner,
             &[
                 "serve",
@@ -132,7 +163,7 @@ fn two_hosts_over_veth_survive_a_partition_longer_than_the_lease() {
                 &format!("actor-{id}"),
                 ipbin,
                 &in_ns(
-                    &ns.b,
+                    &ns.hosts[2 + id as usize],
                     &b.actor,
                     &[
                         "--connect",
@@ -149,13 +180,12 @@ fn two_hosts_over_veth_survive_a_partition_longer_than_the_lease() {
             .unwrap()
         })
         .collect();
-    let s = wait_status(&run_dir, 60, "training across the veth link", |s| {
+    let s = wait_status(&run_dir, 60, "training across the bridge", |s| {
         version(s) >= 3 && live_incarnation(s, 0).is_some() && live_incarnation(s, 1).is_some()
     })
     .unwrap();
     let inc0 = live_incarnation(&s, 0).unwrap();
-    let vb = format!("cvb{tag}");
-    assert!(ip(&["-n", &ns.b, "link", "set", &vb, "down"]));
+    assert!(ns.set_link(2, false) && ns.set_link(3, false));
     let s = wait_status(
         &run_dir,
         15,
@@ -165,7 +195,7 @@ fn two_hosts_over_veth_survive_a_partition_longer_than_the_lease() {
     .unwrap();
     let v = version(&s);
     std::thread::sleep(Duration::from_secs(2));
-    assert!(ip(&["-n", &ns.b, "link", "set", &vb, "up"]));
+    assert!(ns.set_link(2, true) && ns.set_link(3, true));
     let s = wait_status(
         &run_dir,
         60,
