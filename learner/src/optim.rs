@@ -18,6 +18,8 @@ pub struct AdamParam {
     pub m: Tensor,
     /// Second moment.
     pub v: Tensor,
+    /// A learning rate of its own (None: the optimizer's, which the schedule adapts).
+    pub lr_override: Option<f64>,
 }
 
 /// Adam over a fixed, ordered list of variables.
@@ -54,6 +56,7 @@ impl Adam {
                     v: var.zeros_like()?,
                     name,
                     var,
+                    lr_override: None,
                 })
             })
             .collect::<Result<_>>()?;
@@ -96,10 +99,10 @@ impl Adam {
         let t = self.step_t as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
-        let step_size = self.lr / bc1;
         let inv_sqrt_bc2 = 1.0 / bc2.sqrt();
         for p in &mut self.params {
             let Some(g) = grads.get(&p.var) else { continue };
+            let step_size = p.lr_override.unwrap_or(self.lr) / bc1;
             let g = if grad_scale != 1.0 {
                 g.affine(grad_scale, 0.0)?
             } else {

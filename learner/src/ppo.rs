@@ -89,6 +89,10 @@ pub struct PpoConfig {
     pub schedule: Schedule,
     /// Desired KL (0.01).
     pub desired_kl: f64,
+    /// A fixed learning rate for the critic (None: the critic shares the actor's
+    /// KL-adapted rate, as rsl_rl). The KL rule is about the policy; when small action
+    /// stds push it to its floor, a shared rate also stops the value function.
+    pub critic_learning_rate: Option<f64>,
     /// First updates that train only the critic (0, as rsl_rl): the actor stays at its
     /// initial policy until the value function has seen this many batches, so the first
     /// policy steps follow advantages from a fitted critic instead of a random one.
@@ -132,6 +136,7 @@ impl Default for PpoConfig {
             schedule: Schedule::Adaptive,
             desired_kl: 0.01,
             value_warmup_iterations: 0,
+            critic_learning_rate: None,
             lr_min: 1e-5,
             lr_max: 1e-2,
             lr_factor: 1.5,
@@ -328,13 +333,22 @@ impl Ppo {
             DType::F32,
             device,
         )?;
-        let optimizer = Adam::new(
+        let mut optimizer = Adam::new(
             model.named_vars(),
             cfg.learning_rate,
             cfg.adam_beta1,
             cfg.adam_beta2,
             cfg.adam_eps,
         )?;
+        if let Some(lr) = cfg.critic_learning_rate {
+            for p in optimizer
+                .params
+                .iter_mut()
+                .filter(|p| p.name.starts_with("critic."))
+            {
+                p.lr_override = Some(lr);
+            }
+        }
         let normalizer = cfg
             .obs_normalization
             .then(|| Normalizer::new(num_obs, cfg.normalizer_eps));

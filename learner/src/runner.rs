@@ -138,6 +138,11 @@ impl TrainConfig {
         if self.save_interval == 0 {
             return bad("save_interval must be ≥ 1");
         }
+        if let Some(lr) = self.ppo.critic_learning_rate {
+            if !lr.is_finite() || lr <= 0.0 {
+                return bad("ppo.critic_learning_rate must be finite and > 0");
+            }
+        }
         let per = &self.ppo.model.init_noise_std_per_action;
         if !per.is_empty()
             && (per.len() != NUM_ACTIONS || per.iter().any(|s| !s.is_finite() || *s <= 0.0))

@@ -103,3 +103,47 @@ fn value_warmup_trains_only_the_critic() {
     assert_eq!(it.update.kls.len(), 20);
     assert_ne!(snapshot(&ppo, "actor"), actor0);
 }
+
+/// With `critic_learning_rate` the critic steps at its own fixed rate: an actor rate of
+/// 1e-9 leaves the actor (almost) still while the critic moves as at 1e-3.
+#[test]
+fn critic_learning_rate_is_independent_of_the_actor_rate() {
+    let mut cfg = PpoConfig::default();
+    cfg.model.actor_hidden_dims = vec![16, 16];
+    cfg.model.critic_hidden_dims = vec![16, 16];
+    cfg.schedule = learner::ppo::Schedule::Fixed;
+    cfg.learning_rate = 1e-9;
+    cfg.critic_learning_rate = Some(1e-3);
+    cfg.seed = 9;
+    let dev = Device::Cpu;
+    let mut ppo = Ppo::new(toy::OBS_DIM, toy::NUM_ACTIONS, cfg.clone(), &dev).unwrap();
+    let mut env = toy::PointMass::new(16, 9);
+    let mut st = RolloutStorage::new(8, 16, toy::OBS_DIM, toy::NUM_ACTIONS);
+    let snapshot = |p: &Ppo, prefix: &str| -> Vec<f32> {
+        p.model
+            .named_vars()
+            .iter()
+            .filter(|(n, _)| n.starts_with(prefix))
+            .flat_map(|(_, v)| {
+                v.as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            })
+            .collect()
+    };
+    let max_delta = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
+    };
+    let (actor0, critic0) = (snapshot(&ppo, "actor"), snapshot(&ppo, "critic"));
+    toy::iteration(&mut ppo, &mut env, &mut st).unwrap();
+    let da = max_delta(&snapshot(&ppo, "actor"), &actor0);
+    let dc = max_delta(&snapshot(&ppo, "critic"), &critic0);
+    assert!(da < 1e-6, "actor moved {da}");
+    assert!(dc > 1e-3, "critic moved only {dc}");
+    let bad = "[ppo]\ncritic_learning_rate = -1.0\n";
+    assert!(learner::runner::TrainConfig::from_toml_str(bad).is_err());
+}
