@@ -59,6 +59,22 @@ fn update_applies_the_rule_per_minibatch() {
     }
 }
 
+/// The values of every variable whose name starts with `prefix`, in order.
+fn snapshot(p: &Ppo, prefix: &str) -> Vec<f32> {
+    p.model
+        .named_vars()
+        .iter()
+        .filter(|(n, _)| n.starts_with(prefix))
+        .flat_map(|(_, v)| {
+            v.as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        })
+        .collect()
+}
+
 /// During the value warm-up only the critic moves; the lr is not adapted; afterwards the
 /// actor learns as usual.
 #[test]
@@ -72,20 +88,6 @@ fn value_warmup_trains_only_the_critic() {
     let mut ppo = Ppo::new(toy::OBS_DIM, toy::NUM_ACTIONS, cfg.clone(), &dev).unwrap();
     let mut env = toy::PointMass::new(16, 5);
     let mut st = RolloutStorage::new(8, 16, toy::OBS_DIM, toy::NUM_ACTIONS);
-    let snapshot = |p: &Ppo, prefix: &str| -> Vec<f32> {
-        p.model
-            .named_vars()
-            .iter()
-            .filter(|(n, _)| n.starts_with(prefix))
-            .flat_map(|(_, v)| {
-                v.as_tensor()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1::<f32>()
-                    .unwrap()
-            })
-            .collect()
-    };
     let (actor0, std0, critic0) = (
         snapshot(&ppo, "actor"),
         snapshot(&ppo, "std"),
@@ -119,20 +121,6 @@ fn critic_learning_rate_is_independent_of_the_actor_rate() {
     let mut ppo = Ppo::new(toy::OBS_DIM, toy::NUM_ACTIONS, cfg.clone(), &dev).unwrap();
     let mut env = toy::PointMass::new(16, 9);
     let mut st = RolloutStorage::new(8, 16, toy::OBS_DIM, toy::NUM_ACTIONS);
-    let snapshot = |p: &Ppo, prefix: &str| -> Vec<f32> {
-        p.model
-            .named_vars()
-            .iter()
-            .filter(|(n, _)| n.starts_with(prefix))
-            .flat_map(|(_, v)| {
-                v.as_tensor()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1::<f32>()
-                    .unwrap()
-            })
-            .collect()
-    };
     let max_delta = |a: &[f32], b: &[f32]| {
         a.iter()
             .zip(b)
