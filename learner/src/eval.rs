@@ -633,6 +633,18 @@ fn perr<E: std::fmt::Display>(e: E) -> EvalError {
     EvalError::Plot(e.to_string())
 }
 
+/// The legend box every plot here uses.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Result<(), EvalError> {
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()
+        .map_err(perr)
+}
+
 const LEG_NAMES: [&str; NUM_LEGS] = ["FR", "FL", "RR", "RL"];
 const LEG_COLORS: [RGBColor; NUM_LEGS] = [
     RGBColor(31, 119, 180),
@@ -689,12 +701,7 @@ pub fn plot_cpg(rec: &Recording, t0: f64, path: &Path) -> Result<(), EvalError> 
                     PathElement::new(vec![(x, y), (x + 20, y)], LEG_COLORS[l].stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()
-            .map_err(perr)?;
+        draw_legend(&mut chart)?;
     }
     root.present().map_err(perr)?;
     Ok(())
@@ -762,12 +769,7 @@ pub fn plot_foot_xz(rec: &Recording, t0: f64, span: f64, path: &Path) -> Result<
             .map_err(perr)?
             .label("CPG desired (dotted)")
             .legend(|(x, y)| Circle::new((x + 10, y), 2, BLACK.filled()));
-        chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()
-            .map_err(perr)?;
+        draw_legend(&mut chart)?;
     }
     root.present().map_err(perr)?;
     Ok(())
@@ -832,12 +834,7 @@ pub fn plot_load_sweep(
             }))
             .map_err(perr)?;
     }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.8))
-        .draw()
-        .map_err(perr)?;
+    draw_legend(&mut chart)?;
     root.present().map_err(perr)?;
     Ok(())
 }
