@@ -202,6 +202,19 @@ pub enum ObsSpace {
     Medium,
     /// Contacts and CPG states only.
     Minimal,
+    /// The minimal space without the contact booleans: CPG states only. The paper's
+    /// ablation (a policy that only sees its own oscillators does not learn to walk).
+    MinimalNoContact,
+}
+
+impl ObsSpace {
+    /// Every preset, in declaration order.
+    pub const ALL: [ObsSpace; 4] = [
+        ObsSpace::Full,
+        ObsSpace::Medium,
+        ObsSpace::Minimal,
+        ObsSpace::MinimalNoContact,
+    ];
 }
 
 impl ObsSpace {
@@ -251,6 +264,9 @@ impl ObsSpace {
                 CpgThetaCos,
                 CpgThetaDot,
             ],
+            ObsSpace::MinimalNoContact => {
+                vec![CpgR, CpgRDot, CpgThetaSin, CpgThetaCos, CpgThetaDot]
+            }
         }
     }
 

@@ -457,6 +457,9 @@ fn observation_presets_have_the_paper_terms() {
     assert!(!med.contains(ObsTerm::JointPos) && !med.contains(ObsTerm::LastAction));
     let min = ObsSpace::Minimal.layout();
     assert!(min.contains(ObsTerm::FootContact) && !min.contains(ObsTerm::Command));
+    let blind = ObsSpace::MinimalNoContact.layout();
+    assert_eq!(blind.dim(), 20);
+    assert!(!blind.contains(ObsTerm::FootContact) && blind.contains(ObsTerm::CpgThetaSin));
 }
 
 #[test]

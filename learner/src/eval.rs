@@ -241,13 +241,13 @@ pub fn obs_space_of(policy: &PolicyFile) -> Result<(ObsSpace, ActionSpaceKind), 
         ActionSpace::JointPd => ActionSpaceKind::JointPd,
     };
     let want = policy.meta.obs_layout().map_err(PolicyError::from)?;
-    for o in [ObsSpace::Full, ObsSpace::Medium, ObsSpace::Minimal] {
+    for o in ObsSpace::ALL {
         if obs_layout(o, action) == want {
             return Ok((o, action));
         }
     }
     Err(EvalError::Config(
-        "the policy's observation layout is none of full/medium/minimal".into(),
+        "the policy's observation layout is none of full/medium/minimal/minimal_no_contact".into(),
     ))
 }
 
@@ -286,6 +286,16 @@ pub fn env_config_for(
     }
     cfg.validate()
         .map_err(|e| EvalError::Config(e.to_string()))?;
+    if let Some(c) = spec
+        .schedule
+        .iter()
+        .find(|c| !(c.t_s.is_finite() && c.t_s >= 0.0 && c.value.is_finite() && c.value > 0.0))
+    {
+        return Err(EvalError::Config(format!(
+            "change {:?} = {} at t = {} s: need a finite time ≥ 0 and a finite value > 0",
+            c.param, c.value, c.t_s
+        )));
+    }
     if spec.seeds == 0 || !(spec.duration_s > spec.measure_from_s && spec.measure_from_s >= 0.0) {
         return Err(EvalError::Config(
             "need seeds ≥ 1 and 0 ≤ measure_from_s < duration_s".into(),
@@ -860,7 +870,7 @@ mod tests {
 
     #[test]
     fn obs_space_is_recognised() {
-        for o in [ObsSpace::Full, ObsSpace::Medium, ObsSpace::Minimal] {
+        for o in ObsSpace::ALL {
             let layout = obs_layout(o, ActionSpaceKind::Cpg);
             let meta = deploy::policy::PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
             let p = zero_policy(meta, layout.dim());

@@ -3,7 +3,13 @@
 //! - actor: obs → hidden (ELU) … → action mean, hidden sizes default [512, 256, 128];
 //! - critic: obs → hidden (ELU) … → value, same default;
 //! - Gaussian policy with a learned, state-independent std stored directly (not its log),
-//!   initialised to `init_noise_std` = 1.0, as rsl_rl.
+//!   initialised to `init_noise_std` = 1.0, as rsl_rl;
+//! - optional fixed per-action output scale `s` (`action_scale`, off by default): mean
+//!   `= s ⊙ net(obs)`, std `= s ⊙ σ`. It changes only the parameterization the optimizer
+//!   sees (the KL and the policy are the same in either unit), so that actions whose
+//!   useful noise is small (CPG ω, ψ) neither dominate the backward pass through
+//!   `ε/σ` nor random-walk at Adam's per-parameter step. It is folded into the output
+//!   layer on export: the policy file needs no new field.
 //!
 //! Weights are `[out, in]` as in PyTorch and in the policy file, initialised as
 //! PyTorch's `nn.Linear` default (weight and bias ~ U(±1/√in)) from a seeded ChaCha RNG,
@@ -40,6 +46,10 @@ pub struct ModelConfig {
     /// init, as rsl_rl). A small value (0.01) starts the policy at the action-space
     /// centre everywhere: for CPG-RL that is μ 1.5, ω 2.25 Hz, ψ 0, an open-loop trot.
     pub init_actor_output_scale: f64,
+    /// Fixed per-action output scale `s` (empty = 1): the network's mean and the stored
+    /// σ are in units of `s`. `init_noise_std(_per_action)` stay in action units (they
+    /// are divided by `s` at initialisation).
+    pub action_scale: Vec<f64>,
 }
 
 impl Default for ModelConfig {
@@ -50,6 +60,7 @@ impl Default for ModelConfig {
             init_noise_std: 1.0,
             init_noise_std_per_action: Vec::new(),
             init_actor_output_scale: 1.0,
+            action_scale: Vec::new(),
         }
     }
 }
@@ -129,6 +140,8 @@ pub struct ActorCritic {
     pub num_obs: usize,
     /// Action dimension.
     pub num_actions: usize,
+    /// Fixed output scale `[num_actions]` (module doc); `None` = 1.
+    pub action_scale: Option<Tensor>,
 }
 
 impl ActorCritic {
@@ -156,6 +169,22 @@ impl ActorCritic {
                 .set(&(out.bias.as_tensor() * cfg.init_actor_output_scale)?)?;
         }
         let critic = Network::new(&sizes(&cfg.critic_hidden_dims, 1), rng, dtype, dev)?;
+        let action_scale = if cfg.action_scale.is_empty() {
+            None
+        } else {
+            if cfg.action_scale.len() != num_actions
+                || cfg
+                    .action_scale
+                    .iter()
+                    .any(|v| !(v.is_finite() && *v > 0.0))
+            {
+                candle_core::bail!(
+                    "action_scale needs {num_actions} finite values > 0, got {:?}",
+                    cfg.action_scale
+                );
+            }
+            Some(Tensor::new(cfg.action_scale.as_slice(), dev)?.to_dtype(dtype)?)
+        };
         let std = if cfg.init_noise_std_per_action.is_empty() {
             Var::from_tensor(&(Tensor::ones(num_actions, dtype, dev)? * cfg.init_noise_std)?)?
         } else {
@@ -169,12 +198,16 @@ impl ActorCritic {
                 &Tensor::new(cfg.init_noise_std_per_action.as_slice(), dev)?.to_dtype(dtype)?,
             )?
         };
+        if let Some(s) = &action_scale {
+            std.set(&(std.as_tensor() / s)?)?;
+        }
         Ok(Self {
             actor,
             critic,
             std,
             num_obs,
             num_actions,
+            action_scale,
         })
     }
 
@@ -194,7 +227,20 @@ impl ActorCritic {
 
     /// Action mean `[B, A]` of normalized observations `[B, obs]`.
     pub fn action_mean(&self, obs: &Tensor) -> Result<Tensor> {
-        self.actor.forward(obs)
+        let m = self.actor.forward(obs)?;
+        match &self.action_scale {
+            Some(s) => m.broadcast_mul(s),
+            None => Ok(m),
+        }
+    }
+
+    /// Action std `[A]` in action units (`s ⊙ σ`), part of the graph.
+    pub fn action_std(&self) -> Result<Tensor> {
+        let std = self.std.as_tensor();
+        match &self.action_scale {
+            Some(s) => std * s,
+            None => Ok(std.clone()),
+        }
     }
 
     /// Value `[B]` of normalized observations.
@@ -204,7 +250,7 @@ impl ActorCritic {
 
     /// Σ_a log N(actions | mean, std) `[B]`.
     pub fn log_prob(&self, mean: &Tensor, actions: &Tensor) -> Result<Tensor> {
-        let std = self.std.as_tensor();
+        let std = &self.action_std()?;
         let z = (actions - mean)?.broadcast_div(std)?;
         let log_norm = (std.log()?.sum_all()? + LN_SQRT_2PI * self.num_actions as f64)?;
         (z.sqr()?.sum(1)? * -0.5)?.broadcast_sub(&log_norm)
@@ -213,7 +259,7 @@ impl ActorCritic {
     /// Entropy of the Gaussian, Σ_a (½ + ln √(2π) + ln σ_a): a scalar, the same for
     /// every sample (state-independent std).
     pub fn entropy(&self) -> Result<Tensor> {
-        self.std.log()?.sum_all()? + (0.5 + LN_SQRT_2PI) * self.num_actions as f64
+        self.action_std()?.log()?.sum_all()? + (0.5 + LN_SQRT_2PI) * self.num_actions as f64
     }
 
     /// The actor as a policy file: the caller supplies the metadata (everything but
@@ -225,11 +271,19 @@ impl ActorCritic {
         obs_mean: Vec<f32>,
         obs_std: Vec<f32>,
     ) -> Result<PolicyFile> {
+        let last = self.actor.layers.len() - 1;
         let layers = self
             .actor
             .layers
             .iter()
-            .map(|l| Ok((to_f32_vec(&l.weight)?, to_f32_vec(&l.bias)?)))
+            .enumerate()
+            .map(|(i, l)| match (&self.action_scale, i == last) {
+                (Some(s), true) => Ok((
+                    to_f32_vec(&l.weight.as_tensor().broadcast_mul(&s.unsqueeze(1)?)?)?,
+                    to_f32_vec(&(l.bias.as_tensor() * s)?)?,
+                )),
+                _ => Ok((to_f32_vec(&l.weight)?, to_f32_vec(&l.bias)?)),
+            })
             .collect::<Result<_>>()?;
         Ok(PolicyFile {
             meta,
@@ -239,9 +293,9 @@ impl ActorCritic {
         })
     }
 
-    /// Current action std as f32.
+    /// Current action std (action units) as f32.
     pub fn std_vec(&self) -> Result<Vec<f32>> {
-        to_f32_vec(&self.std)
+        to_f32_vec(&self.action_std()?)
     }
 }
 

@@ -149,6 +149,12 @@ impl TrainConfig {
         {
             return bad("ppo.model.init_noise_std_per_action needs 12 finite values > 0");
         }
+        let sc = &self.ppo.model.action_scale;
+        if !sc.is_empty()
+            && (sc.len() != NUM_ACTIONS || sc.iter().any(|s| !s.is_finite() || *s <= 0.0))
+        {
+            return bad("ppo.model.action_scale needs 12 finite values > 0");
+        }
         if self.name.is_empty() || self.name.contains(['/', '\\']) {
             return bad("name must be a plain non-empty string");
         }

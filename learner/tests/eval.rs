@@ -142,6 +142,22 @@ fn a_mismatched_config_is_refused() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("measure_from_s"), "{err}");
+    for (t_s, value) in [(5.0, f64::NAN), (f64::NAN, 0.2), (-1.0, 0.2), (5.0, 0.0)] {
+        let err = eval::evaluate(
+            &zero(ObsSpace::Full),
+            &EnvConfig::default(),
+            &EvalSpec {
+                schedule: vec![Change {
+                    t_s,
+                    param: Param::H,
+                    value,
+                }],
+                ..spec(1, 4.0)
+            },
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("change"), "{err}");
+    }
 }
 
 #[test]

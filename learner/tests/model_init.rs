@@ -52,3 +52,72 @@ fn per_action_std_and_output_scale() {
     };
     assert!(model(&bad).is_err());
 }
+
+/// The fixed output scale: the mean is `s ⊙ net`, the std stays in action units (the
+/// stored σ is divided by `s`), the log-prob is that of the action-unit Gaussian.
+#[test]
+fn action_scale_changes_units_not_the_policy() {
+    let per: Vec<f64> = [0.3; 4]
+        .into_iter()
+        .chain([0.03; 4])
+        .chain([0.01; 4])
+        .collect();
+    let s: Vec<f64> = [1.0; 4]
+        .into_iter()
+        .chain([0.1; 4])
+        .chain([1.0 / 30.0; 4])
+        .collect();
+    let plain = model(&ModelConfig {
+        init_noise_std_per_action: per.clone(),
+        ..ModelConfig::default()
+    })
+    .unwrap();
+    let scaled = model(&ModelConfig {
+        init_noise_std_per_action: per.clone(),
+        action_scale: s.clone(),
+        ..ModelConfig::default()
+    })
+    .unwrap();
+    let std = scaled.std_vec().unwrap();
+    let raw = scaled.std.as_tensor().to_vec1::<f32>().unwrap();
+    for i in 0..12 {
+        assert!((std[i] as f64 - per[i]).abs() < 1e-7, "action-unit std {i}");
+        assert!(
+            (raw[i] as f64 - 0.3).abs() < 1e-6,
+            "stored σ {i} = {}",
+            raw[i]
+        );
+    }
+    let obs: Vec<f32> = (0..8 * 80)
+        .map(|i| ((i * 13 % 29) as f32 / 14.0) - 1.0)
+        .collect();
+    let x = candle_core::Tensor::from_slice(&obs, (8, 80), &Device::Cpu).unwrap();
+    let mp = plain.action_mean(&x).unwrap();
+    let ms = scaled.action_mean(&x).unwrap();
+    let (vp, vs) = (
+        mp.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        ms.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+    );
+    for (k, (a, b)) in vp.iter().zip(&vs).enumerate() {
+        let want = a * s[k % 12] as f32;
+        assert!(
+            (b - want).abs() < 1e-6 * (1.0 + want.abs()),
+            "mean {k}: {b} vs {want}"
+        );
+    }
+    // Same mean and std in action units → the same log-prob.
+    let a = (&ms + 0.01).unwrap();
+    let lp_s = scaled.log_prob(&ms, &a).unwrap().to_vec1::<f32>().unwrap();
+    let lp_p = plain.log_prob(&ms, &a).unwrap().to_vec1::<f32>().unwrap();
+    for (u, v) in lp_s.iter().zip(&lp_p) {
+        assert!(
+            (u - v).abs() < 1e-3 * (1.0 + v.abs()),
+            "log-prob {u} vs {v}"
+        );
+    }
+    assert!(model(&ModelConfig {
+        action_scale: vec![1.0; 11],
+        ..ModelConfig::default()
+    })
+    .is_err());
+}

@@ -10,6 +10,21 @@ use rand_chacha::ChaCha8Rng;
 
 #[test]
 fn exported_policy_matches_candle_actor() {
+    check_export(Vec::new());
+}
+
+/// With a fixed per-action output scale the file folds it into the last layer.
+#[test]
+fn exported_policy_folds_the_action_scale() {
+    let s: Vec<f64> = [1.0; 4]
+        .into_iter()
+        .chain([0.1; 4])
+        .chain([0.03; 4])
+        .collect();
+    check_export(s);
+}
+
+fn check_export(action_scale: Vec<f64>) {
     let layout = ObsSpace::Full.layout();
     let d = layout.dim();
     assert_eq!(d, 80);
@@ -17,6 +32,10 @@ fn exported_policy_matches_candle_actor() {
         obs_normalization: true,
         obs_clip: 5.0,
         seed: 9,
+        model: learner::model::ModelConfig {
+            action_scale,
+            ..Default::default()
+        },
         ..PpoConfig::default()
     };
     let mut ppo = Ppo::new(d, 12, cfg, &Device::Cpu).unwrap();

@@ -39,3 +39,16 @@ fn per_action_std_is_checked() {
     let err = TrainConfig::from_toml_str(s).unwrap_err().to_string();
     assert!(err.contains("init_noise_std_per_action"), "{err}");
 }
+
+#[test]
+fn action_scale_is_checked() {
+    let s = "[ppo.model]\naction_scale = [1.0, 0.1]\n";
+    let err = TrainConfig::from_toml_str(s).unwrap_err().to_string();
+    assert!(err.contains("action_scale"), "{err}");
+    let s = format!(
+        "[ppo.model]\naction_scale = [{}]\n",
+        ["1.0"; 11].join(", ") + ", -0.1"
+    );
+    let err = TrainConfig::from_toml_str(&s).unwrap_err().to_string();
+    assert!(err.contains("action_scale"), "{err}");
+}

@@ -1,0 +1,46 @@
+//! The policies shipped under `configs/policies/` reach the targets `docs/results.md`
+//! quotes for them (issue 7), evaluated with the same `eval` code as the CLI: 10 seeds ×
+//! 20 s, measured over the last 15 s, deterministic policy, h 0.30 m, g_c 0.07 m. A
+//! 10-seed evaluation costs ≈ 10 s of release-build CPU, so the full target runs in CI.
+
+use actor::config::EnvConfig;
+use deploy::policy::PolicyFile;
+use learner::eval::{self, EvalResult, EvalSpec};
+use std::path::PathBuf;
+
+fn shipped(name: &str) -> PolicyFile {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs/policies")
+        .join(name);
+    PolicyFile::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn run(policy: &PolicyFile, command: [f64; 3]) -> EvalResult {
+    let (r, _) = eval::evaluate(
+        policy,
+        &EnvConfig::default(),
+        &EvalSpec {
+            command,
+            ..EvalSpec::default()
+        },
+    )
+    .expect("eval");
+    eprintln!("{}", eval::table_row(&r));
+    r
+}
+
+/// Result 1 of the issue: forward, obs_full, vx* = 0.5 m/s → ≥ 0.49 m/s, no falls in
+/// 10 seeds × 20 s (the paper: 0.494 m/s).
+#[test]
+fn forward_full_reaches_the_paper_target() {
+    let p = shipped("forward_full.safetensors");
+    let r = run(&p, [0.5, 0.0, 0.0]);
+    assert_eq!(r.falls, 0, "{r:#?}");
+    assert!(r.vx >= 0.49 && r.vx <= 0.6, "vx {}", r.vx);
+    assert!(
+        r.wz.abs() < 0.1 && r.vy.abs() < 0.1,
+        "vy {} wz {}",
+        r.vy,
+        r.wz
+    );
+}
