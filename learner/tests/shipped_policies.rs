@@ -44,3 +44,14 @@ fn forward_full_reaches_the_paper_target() {
         r.wz
     );
 }
+
+/// Result 2, obs_medium (no joint state, no last action), same 20-minute budget: it walks
+/// without a fall but below the paper's 0.491 m/s (`docs/results.md`).
+#[test]
+fn forward_medium_walks_without_falling() {
+    let p = shipped("forward_medium.safetensors");
+    let r = run(&p, [0.5, 0.0, 0.0]);
+    assert_eq!(r.falls, 0, "{r:#?}");
+    assert!(r.vx >= 0.40 && r.vx <= 0.6, "vx {}", r.vx);
+    assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
+}
