@@ -5,7 +5,7 @@
 
 use actor::config::EnvConfig;
 use deploy::policy::PolicyFile;
-use learner::eval::{self, EvalResult, EvalSpec};
+use learner::eval::{self, Change, EvalResult, EvalSpec, Param};
 use std::path::PathBuf;
 
 fn shipped(name: &str) -> PolicyFile {
@@ -54,4 +54,53 @@ fn forward_medium_walks_without_falling() {
     assert_eq!(r.falls, 0, "{r:#?}");
     assert!(r.vx >= 0.40 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
+}
+
+fn run_spec(policy: &PolicyFile, spec: EvalSpec) -> EvalResult {
+    let (r, _) = eval::evaluate(policy, &EnvConfig::default(), &spec).expect("eval");
+    eprintln!("{}", eval::table_row(&r));
+    r
+}
+
+/// Results 4 and 5 with the policy trained on (continued with) randomization and the
+/// paper's h / g_c ranges: vx* 0.5 without falls, h 0.30 → 0.19 → 0.30 and
+/// g_c 0.03 → 0.12 → 0.03 while walking without falls, 9 kg of load carried forward.
+#[test]
+fn forward_full_rand_follows_h_and_g_c_and_carries_load() {
+    let p = shipped("forward_full_rand.safetensors");
+    let r = run(&p, [0.5, 0.0, 0.0]);
+    assert_eq!(r.falls, 0, "{r:#?}");
+    assert!(r.vx >= 0.47 && r.vx <= 0.6, "vx {}", r.vx);
+    let change = |t_s, param, value| Change { t_s, param, value };
+    let h = run_spec(
+        &p,
+        EvalSpec {
+            schedule: vec![change(7.0, Param::H, 0.19), change(14.0, Param::H, 0.30)],
+            ..EvalSpec::default()
+        },
+    );
+    assert_eq!(h.falls, 0, "h schedule: {h:#?}");
+    assert!(
+        h.body_height < 0.28,
+        "the body went down: {}",
+        h.body_height
+    );
+    let g = run_spec(
+        &p,
+        EvalSpec {
+            g_c: Some(0.03),
+            schedule: vec![change(7.0, Param::GC, 0.12), change(14.0, Param::GC, 0.03)],
+            ..EvalSpec::default()
+        },
+    );
+    assert_eq!(g.falls, 0, "g_c schedule: {g:#?}");
+    let l = run_spec(
+        &p,
+        EvalSpec {
+            load_kg: 9.0,
+            ..EvalSpec::default()
+        },
+    );
+    assert_eq!(l.falls, 0, "9 kg: {l:#?}");
+    assert!(l.vx > 0.2, "9 kg: vx {}", l.vx);
 }
