@@ -185,8 +185,9 @@ impl ActorCritic {
             }
             Some(Tensor::new(cfg.action_scale.as_slice(), dev)?.to_dtype(dtype)?)
         };
-        let std = if cfg.init_noise_std_per_action.is_empty() {
-            Var::from_tensor(&(Tensor::ones(num_actions, dtype, dev)? * cfg.init_noise_std)?)?
+        // Initial std in action units, stored in units of the output scale.
+        let init_std = if cfg.init_noise_std_per_action.is_empty() {
+            (Tensor::ones(num_actions, dtype, dev)? * cfg.init_noise_std)?
         } else {
             if cfg.init_noise_std_per_action.len() != num_actions {
                 candle_core::bail!(
@@ -194,13 +195,12 @@ impl ActorCritic {
                     cfg.init_noise_std_per_action.len()
                 );
             }
-            Var::from_tensor(
-                &Tensor::new(cfg.init_noise_std_per_action.as_slice(), dev)?.to_dtype(dtype)?,
-            )?
+            Tensor::new(cfg.init_noise_std_per_action.as_slice(), dev)?.to_dtype(dtype)?
         };
-        if let Some(s) = &action_scale {
-            std.set(&(std.as_tensor() / s)?)?;
-        }
+        let std = Var::from_tensor(&match &action_scale {
+            Some(s) => (init_std / s)?,
+            None => init_std,
+        })?;
         Ok(Self {
             actor,
             critic,

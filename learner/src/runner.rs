@@ -143,16 +143,14 @@ impl TrainConfig {
                 return bad("ppo.critic_learning_rate must be finite and > 0");
             }
         }
-        let per = &self.ppo.model.init_noise_std_per_action;
-        if !per.is_empty()
-            && (per.len() != NUM_ACTIONS || per.iter().any(|s| !s.is_finite() || *s <= 0.0))
-        {
+        // Per-action vectors: empty (off) or one finite value > 0 per action.
+        let per_action_ok = |v: &[f64]| {
+            v.is_empty() || (v.len() == NUM_ACTIONS && v.iter().all(|s| s.is_finite() && *s > 0.0))
+        };
+        if !per_action_ok(&self.ppo.model.init_noise_std_per_action) {
             return bad("ppo.model.init_noise_std_per_action needs 12 finite values > 0");
         }
-        let sc = &self.ppo.model.action_scale;
-        if !sc.is_empty()
-            && (sc.len() != NUM_ACTIONS || sc.iter().any(|s| !s.is_finite() || *s <= 0.0))
-        {
+        if !per_action_ok(&self.ppo.model.action_scale) {
             return bad("ppo.model.action_scale needs 12 finite values > 0");
         }
         if self.name.is_empty() || self.name.contains(['/', '\\']) {

@@ -15,16 +15,9 @@ fn shipped(name: &str) -> PolicyFile {
     PolicyFile::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn run(policy: &PolicyFile, command: [f64; 3]) -> EvalResult {
-    let (r, _) = eval::evaluate(
-        policy,
-        &EnvConfig::default(),
-        &EvalSpec {
-            command,
-            ..EvalSpec::default()
-        },
-    )
-    .expect("eval");
+/// Evaluate with `spec` on the default environment and print the table row.
+fn run(policy: &PolicyFile, spec: EvalSpec) -> EvalResult {
+    let (r, _) = eval::evaluate(policy, &EnvConfig::default(), &spec).expect("eval");
     eprintln!("{}", eval::table_row(&r));
     r
 }
@@ -34,7 +27,7 @@ fn run(policy: &PolicyFile, command: [f64; 3]) -> EvalResult {
 #[test]
 fn forward_full_reaches_the_paper_target() {
     let p = shipped("forward_full.safetensors");
-    let r = run(&p, [0.5, 0.0, 0.0]);
+    let r = run(&p, EvalSpec::default());
     assert_eq!(r.falls, 0, "{r:#?}");
     assert!(r.vx >= 0.49 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(
@@ -50,16 +43,10 @@ fn forward_full_reaches_the_paper_target() {
 #[test]
 fn forward_medium_walks_without_falling() {
     let p = shipped("forward_medium.safetensors");
-    let r = run(&p, [0.5, 0.0, 0.0]);
+    let r = run(&p, EvalSpec::default());
     assert_eq!(r.falls, 0, "{r:#?}");
     assert!(r.vx >= 0.40 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
-}
-
-fn run_spec(policy: &PolicyFile, spec: EvalSpec) -> EvalResult {
-    let (r, _) = eval::evaluate(policy, &EnvConfig::default(), &spec).expect("eval");
-    eprintln!("{}", eval::table_row(&r));
-    r
 }
 
 /// Results 4 and 5 with the policy trained on (continued with) randomization and the
@@ -68,11 +55,11 @@ fn run_spec(policy: &PolicyFile, spec: EvalSpec) -> EvalResult {
 #[test]
 fn forward_full_rand_follows_h_and_g_c_and_carries_load() {
     let p = shipped("forward_full_rand.safetensors");
-    let r = run(&p, [0.5, 0.0, 0.0]);
+    let r = run(&p, EvalSpec::default());
     assert_eq!(r.falls, 0, "{r:#?}");
     assert!(r.vx >= 0.47 && r.vx <= 0.6, "vx {}", r.vx);
     let change = |t_s, param, value| Change { t_s, param, value };
-    let h = run_spec(
+    let h = run(
         &p,
         EvalSpec {
             schedule: vec![change(7.0, Param::H, 0.19), change(14.0, Param::H, 0.30)],
@@ -85,7 +72,7 @@ fn forward_full_rand_follows_h_and_g_c_and_carries_load() {
         "the body went down: {}",
         h.body_height
     );
-    let g = run_spec(
+    let g = run(
         &p,
         EvalSpec {
             g_c: Some(0.03),
@@ -94,7 +81,7 @@ fn forward_full_rand_follows_h_and_g_c_and_carries_load() {
         },
     );
     assert_eq!(g.falls, 0, "g_c schedule: {g:#?}");
-    let l = run_spec(
+    let l = run(
         &p,
         EvalSpec {
             load_kg: 9.0,
