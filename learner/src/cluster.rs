@@ -764,7 +764,11 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
             })?
     };
 
-    let mut log = MetricsLog::create(&out)?;
+    let mut log = if ppo.iteration > 0 {
+        MetricsLog::resume(&out, ppo.iteration)?
+    } else {
+        MetricsLog::create(&out)?
+    };
     std::fs::write(
         out.join("config.toml"),
         toml::to_string(&cfg).unwrap_or_default(),

@@ -80,14 +80,41 @@ pub struct MetricsLog {
     mcap: Option<Writer<BufWriter<File>>>,
     channel: u16,
     seq: u32,
-    header_written: bool,
+    /// Reward-term columns of the CSV header, once written.
+    term_names: Option<Vec<String>>,
+    /// Added to every row's `wall_s` (the wall time of the run being resumed).
+    wall_offset_s: f64,
     /// All rows so far.
     pub history: Vec<IterationMetrics>,
 }
 
 impl MetricsLog {
-    /// Create `dir/metrics.csv` and `dir/metrics.mcap` (appending a suffix when resuming
-    /// would be a caller choice; here files are created fresh).
+    /// Continue the logs of a resumed run: the rows of `dir/metrics.csv` up to and
+    /// including `iteration` (the checkpoint's; rows after it are redone by the resumed
+    /// run) are kept and written again to fresh CSV and MCAP files, and the new rows'
+    /// `wall_s` continues from the last kept one. Without a readable CSV this is
+    /// [`MetricsLog::create`]; the old CSV is read completely before it is replaced.
+    pub fn resume(dir: &Path, iteration: u64) -> Result<Self, MetricsError> {
+        let old = match read_csv(&dir.join("metrics.csv")) {
+            Ok(rows) => rows,
+            Err(e) => {
+                tracing::warn!(error = %e, "no metrics.csv to continue: starting a new one");
+                Vec::new()
+            }
+        };
+        let mut log = Self::create(dir)?;
+        let kept: Vec<IterationMetrics> = old
+            .into_iter()
+            .filter(|m| m.iteration <= iteration)
+            .collect();
+        for m in kept {
+            log.push(m)?;
+        }
+        log.wall_offset_s = log.history.last().map_or(0.0, |m| m.wall_s);
+        Ok(log)
+    }
+
+    /// Create `dir/metrics.csv` and `dir/metrics.mcap` fresh.
     pub fn create(dir: &Path) -> Result<Self, MetricsError> {
         std::fs::create_dir_all(dir)?;
         let csv = BufWriter::new(File::create(dir.join("metrics.csv"))?);
@@ -118,13 +145,15 @@ impl MetricsLog {
             mcap: Some(w),
             channel,
             seq: 0,
-            header_written: false,
+            term_names: None,
+            wall_offset_s: 0.0,
             history: Vec::new(),
         })
     }
 
     /// Append one row.
-    pub fn push(&mut self, m: IterationMetrics) -> Result<(), MetricsError> {
+    pub fn push(&mut self, mut m: IterationMetrics) -> Result<(), MetricsError> {
+        m.wall_s += self.wall_offset_s;
         let fixed = [
             ("iteration", m.iteration as f64),
             ("policy_version", m.policy_version as f64),
@@ -147,14 +176,24 @@ impl MetricsLog {
             ("collect_s", m.collect_s),
             ("update_s", m.update_s),
         ];
-        if !self.header_written {
-            let mut h: Vec<String> = fixed.iter().map(|(k, _)| k.to_string()).collect();
-            h.extend(m.terms.keys().map(|k| format!("term_{k}")));
-            writeln!(self.csv, "{}", h.join(","))?;
-            self.header_written = true;
-        }
+        let names = match &self.term_names {
+            Some(names) => names,
+            None => {
+                let names: Vec<String> = m.terms.keys().cloned().collect();
+                let mut h: Vec<String> = fixed.iter().map(|(k, _)| k.to_string()).collect();
+                h.extend(names.iter().map(|k| format!("term_{k}")));
+                writeln!(self.csv, "{}", h.join(","))?;
+                self.term_names.insert(names)
+            }
+        };
+        // The header's term columns stay fixed (a resumed run with another reward keeps
+        // the old columns: a missing term is NaN, a new one is only in the MCAP).
         let mut row: Vec<String> = fixed.iter().map(|(_, v)| format!("{v}")).collect();
-        row.extend(m.terms.values().map(|v| format!("{v}")));
+        row.extend(
+            names
+                .iter()
+                .map(|k| format!("{}", m.terms.get(k).copied().unwrap_or(f64::NAN))),
+        );
         writeln!(self.csv, "{}", row.join(","))?;
         self.csv.flush()?;
         if let Some(w) = self.mcap.as_mut() {

@@ -377,7 +377,12 @@ impl Runner {
     /// metrics (CSV, MCAP, PNG), checkpoints and the final `policy.safetensors`.
     pub fn train(&mut self, progress: bool) -> Result<TrainOutcome, RunnerError> {
         let started = Instant::now();
-        let mut log = MetricsLog::create(&self.out)?;
+        // A resumed run continues its metrics.csv instead of starting it over.
+        let mut log = if self.ppo.iteration > 0 {
+            MetricsLog::resume(&self.out, self.ppo.iteration)?
+        } else {
+            MetricsLog::create(&self.out)?
+        };
         std::fs::write(
             self.out.join("config.toml"),
             toml::to_string(&self.cfg).unwrap_or_default(),

@@ -49,6 +49,11 @@ fn trains_writes_and_resumes() {
     );
     let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "header + 2 rows");
+    // A row logged after the last checkpoint (a run killed between saves): the resumed
+    // run redoes that iteration, so the row must not survive.
+    let last = csv.lines().last().unwrap().to_string();
+    let stale = format!("3{}", &last[last.find(',').unwrap()..]);
+    std::fs::write(dir.join("metrics.csv"), format!("{csv}{stale}\n")).unwrap();
     // Resume: two more iterations continue from version 2.
     let mut cfg = tiny(&dir);
     cfg.max_iterations = 4;
@@ -56,6 +61,15 @@ fn trains_writes_and_resumes() {
     assert_eq!(r.ppo.policy_version, 2);
     r.train(false).unwrap();
     assert_eq!(r.ppo.policy_version, 4);
+    // metrics.csv continues: iterations 1..4 once each, the wall clock never going back.
+    let rows = learner::metrics::read_csv(&dir.join("metrics.csv")).unwrap();
+    let its: Vec<u64> = rows.iter().map(|m| m.iteration).collect();
+    assert_eq!(its, [1, 2, 3, 4], "{its:?}");
+    assert!(
+        rows.windows(2).all(|w| w[1].wall_s >= w[0].wall_s),
+        "{:?}",
+        rows.iter().map(|m| m.wall_s).collect::<Vec<_>>()
+    );
     // Unknown keys are refused.
     assert!(TrainConfig::from_toml_str("num_env = 3\n").is_err());
     let _ = std::fs::remove_dir_all(&dir);
