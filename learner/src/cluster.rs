@@ -640,7 +640,11 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         if opts.resume {
             tracing::warn!(path = %ckpt.display(), "no checkpoint to resume from: starting fresh");
         }
-        Ppo::new(d, NUM_ACTIONS, cfg.ppo.clone(), &Device::Cpu)?
+        let mut p = Ppo::new(d, NUM_ACTIONS, cfg.ppo.clone(), &Device::Cpu)?;
+        if let Some(path) = &cfg.init_policy {
+            crate::runner::init_from_policy(&mut p, path, &meta)?;
+        }
+        p
     };
 
     let session = open_session(&opts)?;

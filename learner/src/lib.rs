@@ -16,6 +16,7 @@
 //! - [`eval`]: policy evaluation in the rapier A1 (velocities, gait, CoT, MCAP, plots);
 //! - [`local`]: the single-node test mode (`learner local`): in-process router + actor
 //!   processes;
+//! - [`warm_start`]: a fresh learner seeded with a policy file's actor (`init_policy`);
 //! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
 
 pub mod checkpoint;
@@ -32,3 +33,4 @@ pub mod ppo;
 pub mod runner;
 pub mod storage;
 pub mod toy;
+pub mod warm_start;

@@ -45,6 +45,9 @@ pub enum RunnerError {
     /// Storage.
     #[error(transparent)]
     Storage(#[from] crate::storage::StorageError),
+    /// `init_policy` does not fit.
+    #[error(transparent)]
+    WarmStart(#[from] crate::warm_start::WarmStartError),
     /// Config.
     #[error("config: {0}")]
     Config(String),
@@ -81,6 +84,9 @@ pub struct TrainConfig {
     pub save_interval: u64,
     /// Start episodes at random lengths (rsl_rl `init_at_random_ep_len`).
     pub stagger_episodes: bool,
+    /// Start the actor from this policy file (path relative to the working directory;
+    /// [`crate::warm_start`]); ignored when resuming from a checkpoint.
+    pub init_policy: Option<PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -98,6 +104,7 @@ impl Default for TrainConfig {
             seed: 1,
             save_interval: 25,
             stagger_episodes: true,
+            init_policy: None,
         }
     }
 }
@@ -187,6 +194,20 @@ pub fn policy_meta(env: &EnvConfig, layout: &deploy::obs::ObsLayout) -> PolicyMe
     meta
 }
 
+/// Load `path` and warm-start `ppo` from it ([`crate::warm_start`]).
+pub fn init_from_policy(ppo: &mut Ppo, path: &Path, meta: &PolicyMeta) -> Result<(), RunnerError> {
+    let f = deploy::policy::PolicyFile::load(path)
+        .map_err(|e| RunnerError::Config(format!("init_policy {}: {e}", path.display())))?;
+    let w = crate::warm_start::warm_start(ppo, &f, meta)?;
+    tracing::info!(
+        path = %path.display(),
+        from_version = w.from_version,
+        from_env_steps = w.from_env_steps,
+        "initialised from a policy file"
+    );
+    Ok(())
+}
+
 /// Outcome of a run.
 #[derive(Debug, Clone)]
 pub struct TrainOutcome {
@@ -241,7 +262,11 @@ impl Runner {
             );
             p
         } else {
-            Ppo::new(d, NUM_ACTIONS, cfg.ppo.clone(), &Device::Cpu)?
+            let mut p = Ppo::new(d, NUM_ACTIONS, cfg.ppo.clone(), &Device::Cpu)?;
+            if let Some(path) = &cfg.init_policy {
+                init_from_policy(&mut p, path, &meta)?;
+            }
+            p
         };
         let storage = RolloutStorage::new(cfg.num_steps_per_env, cfg.num_envs, d, NUM_ACTIONS);
         Ok(Self {

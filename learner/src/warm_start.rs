@@ -1,0 +1,180 @@
+//! Warm start: a fresh learner whose actor and observation statistics come from a
+//! trained policy file (`init_policy` in the run config), e.g. the omnidirectional task
+//! started from the shipped forward policy — legged_gym's "load a run and go on", but
+//! from the deployable file rather than a checkpoint (a policy file holds no critic or
+//! optimizer: those start fresh, and `value_warmup_iterations` fits the critic first).
+//!
+//! The new learner computes the file's deterministic policy exactly on the task the file
+//! was trained on:
+//! - the actor layers are copied; the output layer is divided by this run's
+//!   `action_scale` (the file has it folded in, [`crate::model::ActorCritic::export_policy`]);
+//! - the normalizer starts from the file's `obs_norm.mean` / `obs_norm.std` as if it had
+//!   seen [`PRIOR_SAMPLES`] samples, so the new task's statistics take over within a few
+//!   iterations instead of jumping on the first batch;
+//! - an observation that was constant in the old task (a command the forward task never
+//!   varied: its std is the normalizer's eps) normalizes to 0 there, so its first-layer
+//!   column never learned anything; it is zeroed (the old function is unchanged) and
+//!   its statistics start at mean 0, variance 1, otherwise a new command of 0.5 would
+//!   enter as 0.5 / eps = 50.
+//!
+//! What must match (refused otherwise, nothing is changed): action space, the
+//! observation layout (names, dims, scales, offsets), the actor's layer sizes, and
+//! observation normalization being on when the file's statistics are not the identity.
+
+use crate::normalizer::Normalizer;
+use crate::ppo::Ppo;
+use candle_core::{Device, Tensor};
+use deploy::policy::{PolicyFile, PolicyMeta};
+use thiserror::Error;
+
+/// Weight of the file's observation statistics, in samples (≈ 4 iterations of 512
+/// environments × 24 steps).
+pub const PRIOR_SAMPLES: u64 = 50_000;
+
+/// Why a policy file cannot seed this learner.
+#[derive(Debug, Error)]
+pub enum WarmStartError {
+    /// The file does not fit the run.
+    #[error("init_policy does not fit this run: {0}")]
+    Mismatch(String),
+    /// A tensor operation failed.
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+}
+
+/// What a warm start did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WarmStart {
+    /// Observation indices that were constant in the file's task (columns zeroed).
+    pub new_inputs: Vec<usize>,
+    /// The file's policy version.
+    pub from_version: u64,
+    /// The file's trained environment steps.
+    pub from_env_steps: u64,
+}
+
+/// Whether an exported std means "this input never varied" (√var below 1e-4).
+fn constant_input(std: f32, eps: f64) -> bool {
+    (std as f64 - eps) < 1e-4
+}
+
+/// Seed `ppo` (fresh) with the actor and statistics of `policy`; `expect` is the
+/// metadata this run would export (its observation layout and action space).
+pub fn warm_start(
+    ppo: &mut Ppo,
+    policy: &PolicyFile,
+    expect: &PolicyMeta,
+) -> Result<WarmStart, WarmStartError> {
+    let bad = |m: String| Err(WarmStartError::Mismatch(m));
+    if policy.meta.action_space != expect.action_space {
+        return bad(format!(
+            "the file's action space is {:?}, this run's {:?}",
+            policy.meta.action_space, expect.action_space
+        ));
+    }
+    if policy.meta.observation != expect.observation {
+        let names = |m: &PolicyMeta| {
+            m.observation
+                .iter()
+                .map(|t| format!("{:?}", t.name))
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        return bad(format!(
+            "observation layouts differ: file [{}], run [{}] (or their scales/offsets)",
+            names(&policy.meta),
+            names(expect)
+        ));
+    }
+    let dims = policy
+        .layer_dims()
+        .map_err(|e| WarmStartError::Mismatch(e.to_string()))?;
+    let ours: Vec<(usize, usize)> = ppo
+        .model
+        .actor
+        .layers
+        .iter()
+        .map(|l| {
+            let (o, i) = l.weight.as_tensor().dims2()?;
+            Ok((i, o))
+        })
+        .collect::<Result<_, candle_core::Error>>()?;
+    if dims != ours {
+        return bad(format!(
+            "actor layers (in, out) differ: file {dims:?}, run {ours:?}"
+        ));
+    }
+    let eps = ppo.cfg.normalizer_eps;
+    let identity =
+        policy.obs_mean.iter().all(|m| *m == 0.0) && policy.obs_std.iter().all(|s| *s == 1.0);
+    let new_inputs: Vec<usize> = match &ppo.normalizer {
+        Some(_) => (0..policy.obs_std.len())
+            .filter(|&j| constant_input(policy.obs_std[j], eps))
+            .collect(),
+        None if identity => Vec::new(),
+        None => {
+            return bad(
+                "the file normalizes its observations: set [ppo] obs_normalization = true".into(),
+            )
+        }
+    };
+
+    let dev = Device::Cpu;
+    let last = ppo.model.actor.layers.len() - 1;
+    for (i, (l, (w, b))) in ppo
+        .model
+        .actor
+        .layers
+        .iter()
+        .zip(&policy.layers)
+        .enumerate()
+    {
+        let (o, n) = l.weight.as_tensor().dims2()?;
+        let mut w = w.clone();
+        if i == 0 {
+            for row in w.chunks_exact_mut(n) {
+                for &j in &new_inputs {
+                    row[j] = 0.0;
+                }
+            }
+        }
+        let mut wt = Tensor::from_vec(w, (o, n), &dev)?;
+        let mut bt = Tensor::from_vec(b.clone(), o, &dev)?;
+        if let (true, Some(s)) = (i == last, &ppo.model.action_scale) {
+            let s = s.to_device(&dev)?.to_dtype(candle_core::DType::F32)?;
+            wt = wt.broadcast_div(&s.unsqueeze(1)?)?;
+            bt = (bt / s)?;
+        }
+        let dt = l.weight.as_tensor().dtype();
+        let device = l.weight.as_tensor().device().clone();
+        l.weight.set(&wt.to_dtype(dt)?.to_device(&device)?)?;
+        l.bias.set(&bt.to_dtype(dt)?.to_device(&device)?)?;
+    }
+
+    if let Some(norm) = ppo.normalizer.as_mut() {
+        let c = PRIOR_SAMPLES as f64;
+        let mut n = Normalizer::new(policy.obs_mean.len(), eps);
+        for j in 0..n.dim() {
+            if new_inputs.contains(&j) {
+                n.mean[j] = 0.0;
+                n.m2[j] = c;
+            } else {
+                let sd = (policy.obs_std[j] as f64 - eps).max(0.0);
+                n.mean[j] = policy.obs_mean[j] as f64;
+                n.m2[j] = sd * sd * c;
+            }
+        }
+        n.count = PRIOR_SAMPLES;
+        *norm = n;
+    }
+    tracing::info!(
+        from_version = policy.meta.policy_version,
+        new_inputs = ?new_inputs,
+        "actor warm-started from a policy file"
+    );
+    Ok(WarmStart {
+        new_inputs,
+        from_version: policy.meta.policy_version,
+        from_env_steps: policy.meta.trained_env_steps,
+    })
+}
