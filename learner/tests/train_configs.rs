@@ -16,6 +16,19 @@ fn shipped_train_configs_are_valid() {
         let per = &c.ppo.model.init_noise_std_per_action;
         assert!(per.is_empty() || per.len() == 12, "{}", p.display());
         assert!(per.iter().all(|s| *s > 0.0), "{}", p.display());
+        // A warm start names a shipped policy (relative to the workspace root) that fits.
+        if let Some(init) = &c.init_policy {
+            let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+            let file = deploy::policy::PolicyFile::load(root.join(init))
+                .unwrap_or_else(|e| panic!("{}: init_policy: {e}", p.display()));
+            let layout = actor::env::obs_layout(c.env.obs, c.env.action_space);
+            let meta = learner::runner::policy_meta(&c.env, &layout);
+            let d = layout.dim();
+            let mut ppo =
+                learner::ppo::Ppo::new(d, 12, c.ppo.clone(), &candle_core::Device::Cpu).unwrap();
+            learner::warm_start::warm_start(&mut ppo, &file, &meta)
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        }
         n += 1;
     }
     assert!(
