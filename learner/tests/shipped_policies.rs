@@ -49,6 +49,18 @@ fn forward_medium_walks_without_falling() {
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
 }
 
+/// Result 6, the Joint-PD baseline with legged_gym's special reward (run jpds, 3.2 M env
+/// steps, not converged): it walks without a fall, below CPG-RL's 0.49 (`docs/results.md`).
+#[test]
+fn jointpd_special_walks_without_falling() {
+    let p = shipped("jointpd_special.safetensors");
+    assert_eq!(p.meta.action_space, deploy::policy::ActionSpace::JointPd);
+    let r = run(&p, EvalSpec::default());
+    assert_eq!(r.falls, 0, "{r:#?}");
+    assert!(r.vx >= 0.38 && r.vx <= 0.6, "vx {}", r.vx);
+    assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
+}
+
 /// Results 4 and 5 with the policy trained on (continued with) randomization and the
 /// paper's h / g_c ranges: vx* 0.5 without falls, h 0.30 → 0.19 → 0.30 and
 /// g_c 0.03 → 0.12 → 0.03 while walking without falls, 9 kg of load carried forward.
