@@ -768,11 +768,7 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
             })?
     };
 
-    let mut log = if ppo.iteration > 0 {
-        MetricsLog::resume(&out, ppo.iteration)?
-    } else {
-        MetricsLog::create(&out)?
-    };
+    let mut log = MetricsLog::open(&out, ppo.iteration)?;
     std::fs::write(
         out.join("config.toml"),
         toml::to_string(&cfg).unwrap_or_default(),

@@ -89,6 +89,16 @@ pub struct MetricsLog {
 }
 
 impl MetricsLog {
+    /// The logs of a run whose learner is at `iteration`: fresh ones at 0, else
+    /// [`MetricsLog::resume`].
+    pub fn open(dir: &Path, iteration: u64) -> Result<Self, MetricsError> {
+        if iteration == 0 {
+            Self::create(dir)
+        } else {
+            Self::resume(dir, iteration)
+        }
+    }
+
     /// Continue the logs of a resumed run: the rows of `dir/metrics.csv` up to and
     /// including `iteration` (the checkpoint's; rows after it are redone by the resumed
     /// run) are kept and written again to fresh CSV and MCAP files, and the new rows'
@@ -103,11 +113,7 @@ impl MetricsLog {
             }
         };
         let mut log = Self::create(dir)?;
-        let kept: Vec<IterationMetrics> = old
-            .into_iter()
-            .filter(|m| m.iteration <= iteration)
-            .collect();
-        for m in kept {
+        for m in old.into_iter().filter(|m| m.iteration <= iteration) {
             log.push(m)?;
         }
         log.wall_offset_s = log.history.last().map_or(0.0, |m| m.wall_s);

@@ -203,7 +203,8 @@ pub fn init_from_policy(ppo: &mut Ppo, path: &Path, meta: &PolicyMeta) -> Result
         path = %path.display(),
         from_version = w.from_version,
         from_env_steps = w.from_env_steps,
-        "initialised from a policy file"
+        new_inputs = ?w.new_inputs,
+        "actor warm-started from a policy file"
     );
     Ok(())
 }
@@ -403,11 +404,7 @@ impl Runner {
     pub fn train(&mut self, progress: bool) -> Result<TrainOutcome, RunnerError> {
         let started = Instant::now();
         // A resumed run continues its metrics.csv instead of starting it over.
-        let mut log = if self.ppo.iteration > 0 {
-            MetricsLog::resume(&self.out, self.ppo.iteration)?
-        } else {
-            MetricsLog::create(&self.out)?
-        };
+        let mut log = MetricsLog::open(&self.out, self.ppo.iteration)?;
         std::fs::write(
             self.out.join("config.toml"),
             toml::to_string(&self.cfg).unwrap_or_default(),

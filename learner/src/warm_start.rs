@@ -167,11 +167,6 @@ pub fn warm_start(
         n.count = PRIOR_SAMPLES;
         *norm = n;
     }
-    tracing::info!(
-        from_version = policy.meta.policy_version,
-        new_inputs = ?new_inputs,
-        "actor warm-started from a policy file"
-    );
     Ok(WarmStart {
         new_inputs,
         from_version: policy.meta.policy_version,
