@@ -102,19 +102,30 @@ impl MetricsLog {
     /// Continue the logs of a resumed run: the rows of `dir/metrics.csv` up to and
     /// including `iteration` (the checkpoint's; rows after it are redone by the resumed
     /// run) are kept and written again to fresh CSV and MCAP files, and the new rows'
-    /// `wall_s` continues from the last kept one. Without a readable CSV this is
-    /// [`MetricsLog::create`]; the old CSV is read completely before it is replaced.
+    /// `wall_s` continues from the last kept one. Nothing is lost: the old CSV is read
+    /// completely and kept as `metrics.csv.prev` until its rows are written again; one
+    /// that cannot be read is kept as `metrics.csv.unreadable` and a new log is started.
     pub fn resume(dir: &Path, iteration: u64) -> Result<Self, MetricsError> {
-        let old = match read_csv(&dir.join("metrics.csv")) {
-            Ok(rows) => rows,
+        let csv = dir.join("metrics.csv");
+        let (old, keep) = match read_csv(&csv) {
+            Ok(rows) => (Some(rows), dir.join("metrics.csv.prev")),
+            Err(MetricsError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => {
+                tracing::warn!(path = %csv.display(), "no metrics.csv to continue: starting a new one");
+                return Self::create(dir);
+            }
             Err(e) => {
-                tracing::warn!(error = %e, "no metrics.csv to continue: starting a new one");
-                Vec::new()
+                let keep = dir.join("metrics.csv.unreadable");
+                tracing::warn!(error = %e, kept = %keep.display(), "metrics.csv unreadable: starting a new one");
+                (None, keep)
             }
         };
+        std::fs::rename(&csv, &keep)?;
         let mut log = Self::create(dir)?;
-        for m in old.into_iter().filter(|m| m.iteration <= iteration) {
-            log.push(m)?;
+        if let Some(old) = old {
+            for m in old.into_iter().filter(|m| m.iteration <= iteration) {
+                log.push(m)?;
+            }
+            std::fs::remove_file(&keep)?;
         }
         log.wall_offset_s = log.history.last().map_or(0.0, |m| m.wall_s);
         Ok(log)

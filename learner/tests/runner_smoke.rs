@@ -70,6 +70,24 @@ fn trains_writes_and_resumes() {
         "{:?}",
         rows.iter().map(|m| m.wall_s).collect::<Vec<_>>()
     );
+    assert!(
+        !dir.join("metrics.csv.prev").exists(),
+        "replayed: the copy is removed"
+    );
+    // An unreadable metrics.csv is kept aside, not overwritten, and a new log starts.
+    std::fs::write(
+        dir.join("metrics.csv"),
+        "iteration,wall_s\n1,not-a-number\n",
+    )
+    .unwrap();
+    let mut cfg = tiny(&dir);
+    cfg.max_iterations = 5;
+    let mut r = Runner::new(cfg, true).unwrap();
+    r.train(false).unwrap();
+    let kept = std::fs::read_to_string(dir.join("metrics.csv.unreadable")).unwrap();
+    assert!(kept.contains("not-a-number"));
+    let rows = learner::metrics::read_csv(&dir.join("metrics.csv")).unwrap();
+    assert_eq!(rows.iter().map(|m| m.iteration).collect::<Vec<_>>(), [5]);
     // Unknown keys are refused.
     assert!(TrainConfig::from_toml_str("num_env = 3\n").is_err());
     let _ = std::fs::remove_dir_all(&dir);
