@@ -184,8 +184,14 @@ pub struct EnvConfig {
     pub decimation: usize,
     /// Action space.
     pub action_space: ActionSpaceKind,
-    /// Observation space.
+    /// Observation space (what the policy sees, and what is exported and deployed).
     pub obs: ObsSpace,
+    /// Asymmetric actor-critic (legged_gym's privileged observations, Isaac Lab's
+    /// "critic" observation group): the critic also sees this preset's terms that `obs`
+    /// lacks, appended after the policy's terms in every observation row. Training only:
+    /// the policy file keeps `obs`, the robot never builds the extra terms. `None`: the
+    /// critic sees what the policy sees (the paper).
+    pub critic_obs: Option<ObsSpace>,
     /// Episode length (s).
     pub episode_s: f64,
     /// Commands.
@@ -216,6 +222,7 @@ impl Default for EnvConfig {
             decimation: 10,
             action_space: ActionSpaceKind::Cpg,
             obs: ObsSpace::Full,
+            critic_obs: None,
             episode_s: 20.0,
             command: CommandConfig::FORWARD,
             cpg: CpgConfig::default(),
@@ -281,6 +288,18 @@ impl EnvConfig {
 
     /// Check every value.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if let Some(c) = self.critic_obs {
+            check(
+                "critic_obs",
+                crate::env::critic_only_terms(self.obs, c, self.action_space)
+                    .next()
+                    .is_some(),
+                format!(
+                    "{c:?} adds no term to obs = {:?}: leave critic_obs out",
+                    self.obs
+                ),
+            )?;
+        }
         check(
             "sim.dt",
             self.sim.dt.is_finite() && self.sim.dt > 0.0 && self.sim.dt <= 0.01,

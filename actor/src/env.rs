@@ -54,6 +54,37 @@ pub fn obs_layout(obs: ObsSpace, action: ActionSpaceKind) -> ObsLayout {
     ObsLayout::new(terms).expect("preset-derived layouts are valid")
 }
 
+/// The terms of the `critic` preset that the `obs` preset lacks, in the critic preset's
+/// order (the privileged part of an asymmetric actor-critic's observation row).
+pub fn critic_only_terms(
+    obs: ObsSpace,
+    critic: ObsSpace,
+    action: ActionSpaceKind,
+) -> impl Iterator<Item = ObsTermSpec> {
+    let policy = obs_layout(obs, action);
+    obs_layout(critic, action)
+        .terms()
+        .to_vec()
+        .into_iter()
+        .filter(move |t| !policy.contains(t.name))
+}
+
+/// The layout of an environment's observation row: the policy's terms ([`obs_layout`])
+/// followed by the critic-only terms of `critic_obs` ([`critic_only_terms`]), if any.
+/// The policy reads the first `obs_layout(obs, action).dim()` values of a row, the
+/// critic all of them.
+pub fn row_layout(
+    obs: ObsSpace,
+    critic_obs: Option<ObsSpace>,
+    action: ActionSpaceKind,
+) -> ObsLayout {
+    let mut terms = obs_layout(obs, action).terms().to_vec();
+    if let Some(c) = critic_obs {
+        terms.extend(critic_only_terms(obs, c, action));
+    }
+    ObsLayout::new(terms).expect("preset-derived layouts are valid")
+}
+
 /// Statistics of one finished episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeInfo {
@@ -179,6 +210,7 @@ pub struct EnvBatch {
     pub envs: Vec<EnvState>,
     cfg: Arc<EnvConfig>,
     layout: ObsLayout,
+    row_layout: ObsLayout,
     first_index: usize,
     max_steps: u64,
     resample_steps: u64,
@@ -261,6 +293,7 @@ impl EnvBatch {
             })
             .collect();
         let layout = obs_layout(cfg.obs, cfg.action_space);
+        let row_layout = row_layout(cfg.obs, cfg.critic_obs, cfg.action_space);
         let pdt = cfg.policy_dt();
         let max_steps = cfg.max_episode_steps();
         let resample_steps = ((cfg.command.resample_s / pdt).round() as u64).max(1);
@@ -274,6 +307,7 @@ impl EnvBatch {
             envs,
             cfg,
             layout,
+            row_layout,
             first_index,
             max_steps,
             resample_steps,
@@ -296,13 +330,25 @@ impl EnvBatch {
         self.envs.is_empty()
     }
 
-    /// Observation layout.
+    /// The policy's observation layout (what a policy file of this environment declares).
     pub fn layout(&self) -> &ObsLayout {
         &self.layout
     }
 
-    /// Observation dimension.
+    /// The layout of an observation row: [`Self::layout`], then the critic-only terms
+    /// when `critic_obs` is set ([`row_layout`]).
+    pub fn critic_layout(&self) -> &ObsLayout {
+        &self.row_layout
+    }
+
+    /// Observation row width (what the critic sees; the policy reads the first
+    /// [`Self::policy_obs_dim`] values).
     pub fn obs_dim(&self) -> usize {
+        self.row_layout.dim()
+    }
+
+    /// The policy's observation dimension (a prefix of every row).
+    pub fn policy_obs_dim(&self) -> usize {
         self.layout.dim()
     }
 
@@ -441,7 +487,7 @@ impl EnvBatch {
             nominal_joint_pos: &NOMINAL_JOINT_POS,
         };
         // The layout was validated and the buffer is sized from it.
-        let _ = self.layout.build(&inp, out);
+        let _ = self.row_layout.build(&inp, out);
     }
 
     /// Advance all environments by one policy step with `actions` (n × 12). Finished

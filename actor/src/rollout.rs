@@ -69,7 +69,9 @@ impl BatchPolicy for GaussianPolicy {
         mu: &mut [f32],
         log_probs: &mut [f32],
     ) {
-        self.mlp.act_batch(obs, n, mu);
+        // Rows may be wider than the policy's input (critic-only terms at the end).
+        let row = obs.len().checked_div(n).unwrap_or(self.mlp.obs_dim());
+        self.mlp.act_batch_rows(obs, n, row, mu);
         let log_std_sum: f32 = self
             .std
             .iter()

@@ -133,9 +133,15 @@ impl VecEnv {
         self.n
     }
 
-    /// Observation dimension.
+    /// Observation row width (what the critic sees).
     pub fn obs_dim(&self) -> usize {
         self.obs_dim
+    }
+
+    /// The policy's observation dimension: the first values of every row (equal to
+    /// [`Self::obs_dim`] unless `critic_obs` adds critic-only terms).
+    pub fn policy_obs_dim(&self) -> usize {
+        self.batches[0].policy_obs_dim()
     }
 
     /// The batches (one per thread).

@@ -436,7 +436,22 @@ pub fn run(args: &WorkerArgs, stop: Arc<AtomicBool>) -> Result<WorkerStats, Work
         stats.wait_s += t0.elapsed().as_secs_f64();
         if let Some((h, p)) = newest {
             let t = Instant::now();
-            match PolicyFile::from_bytes(&p.file) {
+            let fits = |file: &PolicyFile| -> Result<(), String> {
+                match file.meta.obs_layout() {
+                    Ok(l) if &l == venv.batches()[0].layout() => Ok(()),
+                    Ok(l) => Err(format!(
+                        "its observation layout ({} values) is not these environments' policy \
+                         layout ({} values)",
+                        l.dim(),
+                        venv.policy_obs_dim()
+                    )),
+                    Err(e) => Err(e.to_string()),
+                }
+            };
+            match PolicyFile::from_bytes(&p.file)
+                .map_err(|e| e.to_string())
+                .and_then(|f| fits(&f).map(|()| f))
+            {
                 Ok(file) => {
                     std.copy_from_slice(&p.action_std);
                     samplers = GaussianPolicy::per_thread(

@@ -939,12 +939,20 @@ impl Mlp {
     /// Action means for `n` observations stored row-major in `obs` (`n × obs_dim`) into
     /// `out` (`n × 12`). Panics on wrong lengths.
     pub fn act_batch(&mut self, obs: &[f32], n: usize, out: &mut [f32]) {
+        self.act_batch_rows(obs, n, self.obs_dim(), out);
+    }
+
+    /// [`Self::act_batch`] for rows of `row ≥ obs_dim` values of which the policy reads
+    /// the first `obs_dim` (an asymmetric actor-critic's rows carry the critic-only
+    /// terms after the policy's). Panics on wrong lengths.
+    pub fn act_batch_rows(&mut self, obs: &[f32], n: usize, row: usize, out: &mut [f32]) {
         let d = self.obs_dim();
-        assert_eq!(obs.len(), n * d, "observation batch length");
+        assert!(row >= d, "row width {row} < policy obs dim {d}");
+        assert_eq!(obs.len(), n * row, "observation batch length");
         assert_eq!(out.len(), n * NUM_ACTIONS, "action batch length");
         let mut a = [0.0f32; NUM_ACTIONS];
-        for (o, dst) in obs.chunks_exact(d).zip(out.chunks_exact_mut(NUM_ACTIONS)) {
-            self.act(o, &mut a);
+        for (o, dst) in obs.chunks_exact(row).zip(out.chunks_exact_mut(NUM_ACTIONS)) {
+            self.act(&o[..d], &mut a);
             dst.copy_from_slice(&a);
         }
     }

@@ -105,8 +105,12 @@ pub struct CheckpointMeta {
     pub format_version: u32,
     /// Full configuration.
     pub config: PpoConfig,
-    /// Observation dimension.
+    /// Observation row width (the critic's input).
     pub num_obs: usize,
+    /// The actor's input width (a prefix of the row); absent in checkpoints written
+    /// before the asymmetric actor-critic, which means `num_obs`.
+    #[serde(default)]
+    pub num_actor_obs: Option<usize>,
     /// Action dimension.
     pub num_actions: usize,
     /// Adam learning rate.
@@ -160,6 +164,7 @@ pub fn to_bytes(ppo: &Ppo, extra: serde_json::Value) -> Result<Vec<u8>, Checkpoi
         format_version: FORMAT_VERSION,
         config: ppo.cfg.clone(),
         num_obs: ppo.model.num_obs,
+        num_actor_obs: Some(ppo.model.num_actor_obs),
         num_actions: ppo.model.num_actions,
         learning_rate: ppo.optimizer.lr,
         adam_step: ppo.optimizer.step_t,
@@ -214,7 +219,13 @@ pub fn from_bytes(
             meta.format_version
         )));
     }
-    let mut ppo = Ppo::new(meta.num_obs, meta.num_actions, meta.config.clone(), device)?;
+    let mut ppo = Ppo::new_asymmetric(
+        meta.num_obs,
+        meta.num_actor_obs.unwrap_or(meta.num_obs),
+        meta.num_actions,
+        meta.config.clone(),
+        device,
+    )?;
     let f32_tensor = |name: &str, like: &Tensor| -> Result<Tensor, CheckpointError> {
         let t = st
             .tensor(name)

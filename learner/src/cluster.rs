@@ -610,17 +610,15 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
     let probe = actor::vec_env::VecEnv::from_config(cfg.env.clone(), 1, 1, cfg.seed)
         .map_err(RunnerError::from)?;
     let d = probe.obs_dim();
+    let d_actor = probe.policy_obs_dim();
     let layout = probe.batches()[0].layout().clone();
     drop(probe);
     let meta = policy_meta(&cfg.env, &layout);
     let ckpt = out.join("checkpoint.safetensors");
     let mut ppo = if opts.resume && ckpt.exists() {
         let (mut p, _) = checkpoint::load(&ckpt, &Device::Cpu)?;
-        if p.model.num_obs != d {
-            return Err(ClusterError::Options(format!(
-                "checkpoint obs dim {} ≠ env obs dim {d}",
-                p.model.num_obs
-            )));
+        if let Some(why) = crate::runner::resume_mismatch(&p, d, d_actor) {
+            return Err(ClusterError::Options(why));
         }
         let published = std::fs::read_to_string(out.join("published_version"))
             .ok()
@@ -640,11 +638,7 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         if opts.resume {
             tracing::warn!(path = %ckpt.display(), "no checkpoint to resume from: starting fresh");
         }
-        let mut p = Ppo::new(d, NUM_ACTIONS, cfg.ppo.clone(), &Device::Cpu)?;
-        if let Some(path) = &cfg.init_policy {
-            crate::runner::init_from_policy(&mut p, path, &meta)?;
-        }
-        p
+        crate::runner::fresh_learner(&cfg, d, d_actor, &meta)?
     };
 
     let session = open_session(&opts)?;
@@ -1126,7 +1120,7 @@ fn iteration(
             })?;
         let mut mlp = mlp.clone();
         let mut mu_c = vec![0.0f32; t_steps * n * a];
-        mlp.act_batch(&c.obs, t_steps * n, &mut mu_c);
+        mlp.act_batch_rows(&c.obs, t_steps * n, c.obs_dim, &mut mu_c);
         for t in 0..t_steps {
             let (src, dst) = (t * n, t * nb + off);
             obs[dst * d..(dst + n) * d].copy_from_slice(&c.obs[src * d..(src + n) * d]);

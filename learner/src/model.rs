@@ -2,6 +2,9 @@
 //!
 //! - actor: obs → hidden (ELU) … → action mean, hidden sizes default [512, 256, 128];
 //! - critic: obs → hidden (ELU) … → value, same default;
+//! - asymmetric actor-critic (optional): the actor reads only the first `num_actor_obs`
+//!   values of an observation row, the critic the whole row (privileged terms after the
+//!   policy's, `critic_obs` in the environment config);
 //! - Gaussian policy with a learned, state-independent std stored directly (not its log),
 //!   initialised to `init_noise_std` = 1.0, as rsl_rl;
 //! - optional fixed per-action output scale `s` (`action_scale`, off by default): mean
@@ -136,8 +139,11 @@ pub struct ActorCritic {
     pub critic: Network,
     /// State-independent action std `[num_actions]`, stored directly.
     pub std: Var,
-    /// Observation dimension.
+    /// Observation row width (the critic's input).
     pub num_obs: usize,
+    /// The actor's input: the first `num_actor_obs` values of a row (`= num_obs` unless
+    /// asymmetric).
+    pub num_actor_obs: usize,
     /// Action dimension.
     pub num_actions: usize,
     /// Fixed output scale `[num_actions]` (module doc); `None` = 1.
@@ -154,13 +160,35 @@ impl ActorCritic {
         dtype: DType,
         dev: &Device,
     ) -> Result<Self> {
-        let sizes = |hidden: &[usize], out: usize| {
-            let mut s = vec![num_obs];
+        Self::new_asymmetric(num_obs, num_obs, num_actions, cfg, rng, dtype, dev)
+    }
+
+    /// [`Self::new`] with an actor that reads the first `num_actor_obs ≤ num_obs` values of
+    /// every observation row.
+    pub fn new_asymmetric(
+        num_obs: usize,
+        num_actor_obs: usize,
+        num_actions: usize,
+        cfg: &ModelConfig,
+        rng: &mut ChaCha8Rng,
+        dtype: DType,
+        dev: &Device,
+    ) -> Result<Self> {
+        if num_actor_obs == 0 || num_actor_obs > num_obs {
+            candle_core::bail!("actor obs {num_actor_obs} must be in 1..={num_obs}");
+        }
+        let sizes = |n_in: usize, hidden: &[usize], out: usize| {
+            let mut s = vec![n_in];
             s.extend_from_slice(hidden);
             s.push(out);
             s
         };
-        let actor = Network::new(&sizes(&cfg.actor_hidden_dims, num_actions), rng, dtype, dev)?;
+        let actor = Network::new(
+            &sizes(num_actor_obs, &cfg.actor_hidden_dims, num_actions),
+            rng,
+            dtype,
+            dev,
+        )?;
         if cfg.init_actor_output_scale != 1.0 {
             let out = actor.layers.last().expect("at least one layer");
             out.weight
@@ -168,7 +196,7 @@ impl ActorCritic {
             out.bias
                 .set(&(out.bias.as_tensor() * cfg.init_actor_output_scale)?)?;
         }
-        let critic = Network::new(&sizes(&cfg.critic_hidden_dims, 1), rng, dtype, dev)?;
+        let critic = Network::new(&sizes(num_obs, &cfg.critic_hidden_dims, 1), rng, dtype, dev)?;
         let action_scale = if cfg.action_scale.is_empty() {
             None
         } else {
@@ -206,6 +234,7 @@ impl ActorCritic {
             critic,
             std,
             num_obs,
+            num_actor_obs,
             num_actions,
             action_scale,
         })
@@ -225,9 +254,14 @@ impl ActorCritic {
         v
     }
 
-    /// Action mean `[B, A]` of normalized observations `[B, obs]`.
+    /// Action mean `[B, A]` of normalized observation rows `[B, obs]`.
     pub fn action_mean(&self, obs: &Tensor) -> Result<Tensor> {
-        let m = self.actor.forward(obs)?;
+        let m = if self.num_actor_obs < self.num_obs {
+            self.actor
+                .forward(&obs.narrow(1, 0, self.num_actor_obs)?.contiguous()?)?
+        } else {
+            self.actor.forward(obs)?
+        };
         match &self.action_scale {
             Some(s) => m.broadcast_mul(s),
             None => Ok(m),
@@ -264,13 +298,16 @@ impl ActorCritic {
 
     /// The actor as a policy file: the caller supplies the metadata (everything but
     /// the tensors; the sha is computed when the file is written) and the normalizer
-    /// (`mean`, `std`; identity when normalization is off).
+    /// (`mean`, `std`; identity when normalization is off) of a whole row, of which the
+    /// file keeps the actor's part.
     pub fn export_policy(
         &self,
         meta: PolicyMeta,
-        obs_mean: Vec<f32>,
-        obs_std: Vec<f32>,
+        mut obs_mean: Vec<f32>,
+        mut obs_std: Vec<f32>,
     ) -> Result<PolicyFile> {
+        obs_mean.truncate(self.num_actor_obs);
+        obs_std.truncate(self.num_actor_obs);
         let last = self.actor.layers.len() - 1;
         let layers = self
             .actor

@@ -324,9 +324,23 @@ impl Ppo {
         cfg: PpoConfig,
         device: &Device,
     ) -> Result<Self, PpoError> {
+        Self::new_asymmetric(num_obs, num_obs, num_actions, cfg, device)
+    }
+
+    /// A fresh asymmetric actor-critic learner: the actor reads the first
+    /// `num_actor_obs` values of every `num_obs`-wide observation row, the critic all of
+    /// them ([`ActorCritic::new_asymmetric`]). The normalizer covers the whole row.
+    pub fn new_asymmetric(
+        num_obs: usize,
+        num_actor_obs: usize,
+        num_actions: usize,
+        cfg: PpoConfig,
+        device: &Device,
+    ) -> Result<Self, PpoError> {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        let model = ActorCritic::new(
+        let model = ActorCritic::new_asymmetric(
             num_obs,
+            num_actor_obs,
             num_actions,
             &cfg.model,
             &mut rng,

@@ -209,6 +209,40 @@ pub fn init_from_policy(ppo: &mut Ppo, path: &Path, meta: &PolicyMeta) -> Result
     Ok(())
 }
 
+/// A fresh learner for rows of `num_obs` values of which the policy reads the first
+/// `num_actor_obs` (asymmetric when they differ), warm-started from `cfg.init_policy`.
+pub fn fresh_learner(
+    cfg: &TrainConfig,
+    num_obs: usize,
+    num_actor_obs: usize,
+    meta: &PolicyMeta,
+) -> Result<Ppo, RunnerError> {
+    let mut p = Ppo::new_asymmetric(
+        num_obs,
+        num_actor_obs,
+        NUM_ACTIONS,
+        cfg.ppo.clone(),
+        &Device::Cpu,
+    )?;
+    if let Some(path) = &cfg.init_policy {
+        init_from_policy(&mut p, path, meta)?;
+    }
+    Ok(p)
+}
+
+/// Why a resumed learner does not fit this run's environment (row width and the
+/// actor's input), or `None`.
+pub fn resume_mismatch(ppo: &Ppo, num_obs: usize, num_actor_obs: usize) -> Option<String> {
+    let m = &ppo.model;
+    (m.num_obs != num_obs || m.num_actor_obs != num_actor_obs).then(|| {
+        format!(
+            "checkpoint obs dims (row {}, actor {}) ≠ this run's (row {num_obs}, actor \
+             {num_actor_obs}): was critic_obs or obs changed?",
+            m.num_obs, m.num_actor_obs
+        )
+    })
+}
+
 /// Outcome of a run.
 #[derive(Debug, Clone)]
 pub struct TrainOutcome {
@@ -250,11 +284,8 @@ impl Runner {
         let ckpt = out.join("checkpoint.safetensors");
         let ppo = if resume {
             let (p, _) = checkpoint::load(&ckpt, &Device::Cpu)?;
-            if p.model.num_obs != d {
-                return Err(RunnerError::Config(format!(
-                    "checkpoint obs dim {} ≠ env obs dim {d}",
-                    p.model.num_obs
-                )));
+            if let Some(why) = resume_mismatch(&p, d, venv.policy_obs_dim()) {
+                return Err(RunnerError::Config(why));
             }
             tracing::info!(
                 iteration = p.iteration,
@@ -263,11 +294,7 @@ impl Runner {
             );
             p
         } else {
-            let mut p = Ppo::new(d, NUM_ACTIONS, cfg.ppo.clone(), &Device::Cpu)?;
-            if let Some(path) = &cfg.init_policy {
-                init_from_policy(&mut p, path, &meta)?;
-            }
-            p
+            fresh_learner(&cfg, d, venv.policy_obs_dim(), &meta)?
         };
         let storage = RolloutStorage::new(cfg.num_steps_per_env, cfg.num_envs, d, NUM_ACTIONS);
         Ok(Self {

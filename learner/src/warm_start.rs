@@ -17,6 +17,9 @@
 //!   its statistics start at mean 0, variance 1, otherwise a new command of 0.5 would
 //!   enter as 0.5 / eps = 50.
 //!
+//! With an asymmetric critic the run's observation rows are wider than the file's input:
+//! the extra (critic-only) values start at mean 0, variance 1 like a new input.
+//!
 //! What must match (refused otherwise, nothing is changed): action space, the
 //! observation layout (names, dims, scales, offsets), the actor's layer sizes, and
 //! observation normalization being on when the file's statistics are not the identity.
@@ -153,9 +156,11 @@ pub fn warm_start(
 
     if let Some(norm) = ppo.normalizer.as_mut() {
         let c = PRIOR_SAMPLES as f64;
-        let mut n = Normalizer::new(policy.obs_mean.len(), eps);
+        // The row may be wider than the file's input (asymmetric critic): the critic-only
+        // tail starts like a new input.
+        let mut n = Normalizer::new(norm.dim(), eps);
         for j in 0..n.dim() {
-            if new_inputs.contains(&j) {
+            if j >= policy.obs_mean.len() || new_inputs.contains(&j) {
                 n.mean[j] = 0.0;
                 n.m2[j] = c;
             } else {

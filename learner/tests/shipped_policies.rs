@@ -57,7 +57,7 @@ fn jointpd_special_walks_without_falling() {
     assert_eq!(p.meta.action_space, deploy::policy::ActionSpace::JointPd);
     let r = run(&p, EvalSpec::default());
     assert_eq!(r.falls, 0, "{r:#?}");
-    assert!(r.vx >= 0.38 && r.vx <= 0.6, "vx {}", r.vx);
+    assert!(r.vx >= 0.46 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
 }
 

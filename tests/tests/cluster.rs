@@ -160,6 +160,56 @@ fn local_mode_trains_with_two_actor_processes() {
     eprintln!("local mode: {:.1} s, {s}", t0.elapsed().as_secs_f64());
 }
 
+/// An asymmetric actor-critic (minimal policy, full critic) over the wire: the actor
+/// processes step environments whose rows carry the critic-only terms, run the exported
+/// minimal policy on the first part of each row, and the learner accepts every chunk.
+#[test]
+fn local_mode_trains_an_asymmetric_critic() {
+    let _g = serial();
+    let _t = Timer::start();
+    let c = Cluster::new("asym", 8, 3, 3);
+    let text = std::fs::read_to_string(&c.config).unwrap();
+    let text = text.replace("obs = \"full\"", "obs = \"minimal\"\ncritic_obs = \"full\"");
+    assert!(text.contains("critic_obs"));
+    std::fs::write(&c.config, text).unwrap();
+    let mut learner = Proc::spawn(
+        &c.dir,
+        "learner-local",
+        &c.bins.learner,
+        &args(&[
+            "local",
+            "--config",
+            c.config.to_str().unwrap(),
+            "--actors",
+            "2",
+            "--quiet",
+        ]),
+    )
+    .unwrap();
+    let st = learner.wait_exit(90).unwrap();
+    assert!(st.success(), "learner local failed:\n{}", learner.tail());
+    let s = status(&c.run_dir).expect("status");
+    assert_eq!(s["iteration"], 3, "{s}");
+    assert!(balanced(&s), "accounting: {s}");
+    assert_eq!(counter(&s, "rejected"), 0, "{s}");
+    let p = deploy::policy::PolicyFile::load(c.run_dir.join("policy.safetensors")).unwrap();
+    assert_eq!(
+        p.meta.obs_layout().unwrap(),
+        deploy::obs::ObsSpace::Minimal.layout()
+    );
+    for id in 0..2 {
+        let log = c.run_dir.join(format!("actor-{id}.log"));
+        assert!(
+            log_has(&log, "policy adopted"),
+            "actor {id} never adopted a policy"
+        );
+        assert!(
+            !log_has(&log, "policy file refused"),
+            "actor {id} refused the policy"
+        );
+    }
+}
+
 fn deploy_loads(policy: &Path) {
     let bytes = std::fs::read(policy).expect("policy file");
     assert!(bytes.len() > 1000);
