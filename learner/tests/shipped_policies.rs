@@ -49,8 +49,24 @@ fn forward_medium_walks_without_falling() {
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
 }
 
-/// Result 6, the Joint-PD baseline with legged_gym's special reward (run jpds, 3.2 M env
-/// steps, not converged): it walks without a fall, below CPG-RL's 0.49 (`docs/results.md`).
+/// Result 2, obs_minimal (contact booleans + r, ṙ, θ, θ̇ only) trained with an
+/// asymmetric critic (`critic_obs = "full"`, run ma1 at 0.92 M env steps): it walks
+/// without a fall, below the paper's 0.460 m/s (`docs/results.md`, section 2b).
+#[test]
+fn forward_minimal_walks_without_falling() {
+    let p = shipped("forward_minimal.safetensors");
+    assert_eq!(
+        p.meta.obs_layout().unwrap(),
+        deploy::obs::ObsSpace::Minimal.layout()
+    );
+    let r = run(&p, EvalSpec::default());
+    assert_eq!(r.falls, 0, "{r:#?}");
+    assert!(r.vx >= 0.40 && r.vx <= 0.6, "vx {}", r.vx);
+    assert!(r.wz.abs() < 0.15, "wz {}", r.wz);
+}
+
+/// Result 6, the Joint-PD baseline with legged_gym's special reward (run jpds, 4.3 M env
+/// steps): it walks without a fall at the command (`docs/results.md`, section 2c).
 #[test]
 fn jointpd_special_walks_without_falling() {
     let p = shipped("jointpd_special.safetensors");

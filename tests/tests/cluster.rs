@@ -80,6 +80,20 @@ impl Cluster {
         Proc::spawn(&self.dir, "learner", &self.bins.learner, &a).expect("learner")
     }
 
+    /// `learner local` (router and 2 actor processes inside) on this cluster's config.
+    fn local(&self, extra: &[&str]) -> Proc {
+        let mut a = args(&[
+            "local",
+            "--config",
+            self.config.to_str().unwrap(),
+            "--actors",
+            "2",
+            "--quiet",
+        ]);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        Proc::spawn(&self.dir, "learner-local", &self.bins.learner, &a).expect("learner local")
+    }
+
     fn actor(&self, id: u32) -> Proc {
         Proc::spawn(
             &self.dir,
@@ -124,22 +138,7 @@ fn local_mode_trains_with_two_actor_processes() {
     let _t = Timer::start();
     let c = Cluster::new("local", 8, 6, 3);
     let t0 = Instant::now();
-    let mut learner = Proc::spawn(
-        &c.dir,
-        "learner-local",
-        &c.bins.learner,
-        &args(&[
-            "local",
-            "--config",
-            c.config.to_str().unwrap(),
-            "--actors",
-            "2",
-            "--max-policy-lag",
-            "2",
-            "--quiet",
-        ]),
-    )
-    .unwrap();
+    let mut learner = c.local(&["--max-policy-lag", "2"]);
     let st = learner.wait_exit(90).unwrap();
     assert!(st.success(), "learner local failed:\n{}", learner.tail());
     let s = status(&c.run_dir).expect("status");
@@ -172,20 +171,7 @@ fn local_mode_trains_an_asymmetric_critic() {
     let text = text.replace("obs = \"full\"", "obs = \"minimal\"\ncritic_obs = \"full\"");
     assert!(text.contains("critic_obs"));
     std::fs::write(&c.config, text).unwrap();
-    let mut learner = Proc::spawn(
-        &c.dir,
-        "learner-local",
-        &c.bins.learner,
-        &args(&[
-            "local",
-            "--config",
-            c.config.to_str().unwrap(),
-            "--actors",
-            "2",
-            "--quiet",
-        ]),
-    )
-    .unwrap();
+    let mut learner = c.local(&[]);
     let st = learner.wait_exit(90).unwrap();
     assert!(st.success(), "learner local failed:\n{}", learner.tail());
     let s = status(&c.run_dir).expect("status");
