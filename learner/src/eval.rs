@@ -261,6 +261,8 @@ pub fn env_config_for(
     let (obs, action) = obs_space_of(policy)?;
     let mut cfg = base.clone();
     cfg.obs = obs;
+    // A training config's critic-only terms: an evaluation has no critic.
+    cfg.critic_obs = None;
     cfg.action_space = action;
     cfg.command.vx = [spec.command[0]; 2];
     cfg.command.vy = [spec.command[1]; 2];

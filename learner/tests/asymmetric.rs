@@ -121,6 +121,16 @@ fn the_actor_reads_its_part_the_critic_the_row_and_a_resume_keeps_the_split() {
     let m = r.ppo.action_means(&both).unwrap();
     assert_eq!(m[..12], m[12..], "the actor reads the critic-only part");
 
+    // `eval --config <this run's config>`: the evaluation drops the critic-only terms.
+    let spec = learner::eval::EvalSpec {
+        seeds: 1,
+        duration_s: 1.0,
+        measure_from_s: 0.5,
+        ..Default::default()
+    };
+    let (res, _) = learner::eval::evaluate(&file, &tiny(&dir, true).env, &spec).unwrap();
+    assert!(res.vx.is_finite());
+
     // A warm start of an asymmetric run from the file computes the file's policy.
     let dir2 = dir.join("warm");
     let mut cfg = tiny(&dir2, true);
