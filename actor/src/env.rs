@@ -335,12 +335,6 @@ impl EnvBatch {
         &self.layout
     }
 
-    /// The layout of an observation row: [`Self::layout`], then the critic-only terms
-    /// when `critic_obs` is set ([`row_layout`]).
-    pub fn critic_layout(&self) -> &ObsLayout {
-        &self.row_layout
-    }
-
     /// Observation row width (what the critic sees; the policy reads the first
     /// [`Self::policy_obs_dim`] values).
     pub fn obs_dim(&self) -> usize {
