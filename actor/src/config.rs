@@ -121,8 +121,13 @@ pub struct CpgConfig {
     pub init_r: Range,
     /// Initial phases.
     pub init_phase: InitPhase,
-    /// Initial orientation φ range (rad).
+    /// Initial orientation φ range (rad), drawn for each leg.
     pub init_phi: Range,
+    /// A common initial orientation offset (rad), drawn once per episode and added to
+    /// every leg's φ: the robot starts stepping in a random direction. For the
+    /// omnidirectional task, so the critic sees V over φ and the policy has to steer φ;
+    /// [0, 0] (the default) draws nothing.
+    pub init_phi_common: Range,
 }
 
 impl Default for CpgConfig {
@@ -137,6 +142,7 @@ impl Default for CpgConfig {
             init_r: [1.0, 2.0],
             init_phase: InitPhase::Trot,
             init_phi: [-std::f64::consts::PI / 12.0, std::f64::consts::PI / 12.0],
+            init_phi_common: [0.0, 0.0],
         }
     }
 }
@@ -330,6 +336,12 @@ impl EnvConfig {
         check_range(
             "cpg.init_phi",
             self.cpg.init_phi,
+            -std::f64::consts::PI,
+            std::f64::consts::PI,
+        )?;
+        check_range(
+            "cpg.init_phi_common",
+            self.cpg.init_phi_common,
             -std::f64::consts::PI,
             std::f64::consts::PI,
         )?;

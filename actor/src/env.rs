@@ -419,7 +419,9 @@ impl EnvBatch {
                 [t0, t0 + PI, t0 + PI, t0]
             }
         };
-        let phi: [f64; NUM_LEGS] = std::array::from_fn(|_| uniform(&mut e.rng, cfg.cpg.init_phi));
+        let phi_common = uniform(&mut e.rng, cfg.cpg.init_phi_common);
+        let phi: [f64; NUM_LEGS] =
+            std::array::from_fn(|_| phi_common + uniform(&mut e.rng, cfg.cpg.init_phi));
         if let Some(cpg) = e.ctrl.cpg_mut() {
             cpg.set_setpoints(deploy::cpg::CpgSetpoints::STAND);
             cpg.reset(r, theta, phi);

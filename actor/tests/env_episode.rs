@@ -267,3 +267,67 @@ fn config_refuses_unknown_keys_and_bad_ranges() {
     let c = EnvConfig::from_toml_str("[reward]\nkind = \"special\"\n").unwrap();
     assert!(matches!(c.reward, actor::reward::RewardConfig::Special(_)));
 }
+
+/// Each environment's φ per leg at reset, read back from its observation.
+fn reset_phis(cfg: EnvConfig, n: usize, seed: u64) -> Vec<[f64; 4]> {
+    let b = EnvBatch::new(Arc::new(cfg), model(), n, 0, seed);
+    let layout = b.layout().clone();
+    let mut start = 0;
+    let mut spec = None;
+    for t in layout.terms() {
+        if t.name == deploy::obs::ObsTerm::CpgPhi {
+            spec = Some(t.clone());
+            break;
+        }
+        start += t.dim;
+    }
+    let spec = spec.expect("obs_full has the CPG φ");
+    let mut obs = vec![0.0f32; b.obs_dim()];
+    (0..n)
+        .map(|i| {
+            b.observe(i, &mut obs);
+            std::array::from_fn(|leg| {
+                obs[start + leg] as f64 / spec.scale.get(leg) as f64 + spec.offset.get(leg) as f64
+            })
+        })
+        .collect()
+}
+
+/// `cpg.init_phi_common` turns all four legs by one offset drawn per episode (the robot
+/// starts stepping in a random direction); each leg keeps its own `init_phi` spread.
+#[test]
+fn init_phi_common_turns_the_legs_together() {
+    use std::f64::consts::PI;
+    let mut cfg = EnvConfig::default();
+    cfg.cpg.init_phi = [-0.1, 0.1];
+    let plain = reset_phis(cfg.clone(), 24, 3);
+    assert!(
+        plain.iter().flatten().all(|p| p.abs() <= 0.1 + 1e-6),
+        "without a common offset every φ is within init_phi: {plain:?}"
+    );
+    cfg.cpg.init_phi_common = [-PI, PI];
+    let turned = reset_phis(cfg, 24, 3);
+    let wrap = |x: f64| (x + PI).rem_euclid(2.0 * PI) - PI;
+    for p in &turned {
+        for leg in 1..4 {
+            let d = wrap(p[leg] - p[0]).abs();
+            assert!(
+                d <= 0.2 + 1e-6,
+                "legs of one robot differ by {d} rad: {p:?}"
+            );
+        }
+    }
+    let leg0: Vec<f64> = turned.iter().map(|p| p[0]).collect();
+    assert!(
+        leg0.iter().any(|p| *p > 1.5) && leg0.iter().any(|p| *p < -1.5),
+        "the common offset spans the circle: {leg0:?}"
+    );
+}
+
+#[test]
+fn init_phi_common_is_validated() {
+    let mut cfg = EnvConfig::default();
+    cfg.cpg.init_phi_common = [-4.0, 0.0];
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("cpg.init_phi_common"), "{e}");
+}

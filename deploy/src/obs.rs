@@ -122,7 +122,8 @@ pub enum PerDim {
 }
 
 impl PerDim {
-    fn get(&self, i: usize) -> f32 {
+    /// The value for dimension `i`.
+    pub fn get(&self, i: usize) -> f32 {
         match self {
             PerDim::Scalar(v) => *v,
             PerDim::Vector(v) => v[i],

@@ -114,6 +114,9 @@ pub enum ClusterError {
     /// Options.
     #[error("options: {0}")]
     Options(String),
+    /// The evaluation during training.
+    #[error(transparent)]
+    Selection(#[from] crate::selection::SelectionError),
 }
 
 fn zerr(e: zenoh::Error) -> ClusterError {
@@ -763,6 +766,8 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
     };
 
     let mut log = MetricsLog::open(&out, ppo.iteration)?;
+    let mut sel =
+        crate::selection::Selector::open(cfg.eval.clone(), cfg.env.clone(), &out, ppo.iteration)?;
     std::fs::write(
         out.join("config.toml"),
         toml::to_string(&cfg).unwrap_or_default(),
@@ -949,12 +954,18 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         if ppo.iteration % cfg.save_interval == 0 {
             save(&ppo, &cfg, &out, &bc)?;
         }
+        if sel.due(ppo.iteration) {
+            select(&ppo, &bc, &mut sel, &log)?;
+        }
     }
     bar.finish();
     credit_stop.store(true, Ordering::Relaxed);
     let _ = credit_thread.join();
     result?;
     save(&ppo, &cfg, &out, &bc)?;
+    if sel.due_final(ppo.iteration) {
+        select(&ppo, &bc, &mut sel, &log)?;
+    }
     // Final policy: file + `policy/final`.
     let (file, policy) = bc.publish(&ppo)?;
     let policy_path = out.join("policy.safetensors");
@@ -990,6 +1001,20 @@ fn rt_block(
         .priority(Priority::DataLow)
         .wait()
         .map_err(zerr)
+}
+
+/// Evaluate the learner's current policy deterministically ([`crate::selection`]); the
+/// actors keep collecting meanwhile (their chunks wait in the inbox).
+fn select(
+    ppo: &Ppo,
+    bc: &Broadcaster,
+    sel: &mut crate::selection::Selector,
+    log: &MetricsLog,
+) -> Result<(), ClusterError> {
+    let wall_s = log.history.last().map_or(0.0, |m| m.wall_s);
+    let policy = ppo.export_policy(bc.meta.clone())?;
+    sel.evaluate(&policy, ppo.iteration, ppo.env_steps, wall_s)?;
+    Ok(())
 }
 
 fn save(ppo: &Ppo, cfg: &TrainConfig, out: &Path, bc: &Broadcaster) -> Result<(), ClusterError> {

@@ -16,6 +16,7 @@
 //! - [`eval`]: policy evaluation in the rapier A1 (velocities, gait, CoT, MCAP, plots);
 //! - [`local`]: the single-node test mode (`learner local`): in-process router + actor
 //!   processes;
+//! - [`selection`]: deterministic evaluation during training, `policy_best.safetensors`;
 //! - [`warm_start`]: a fresh learner seeded with a policy file's actor (`init_policy`);
 //! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
 
@@ -31,6 +32,7 @@ pub mod ops;
 pub mod optim;
 pub mod ppo;
 pub mod runner;
+pub mod selection;
 pub mod storage;
 pub mod toy;
 pub mod warm_start;

@@ -10,6 +10,7 @@
 use crate::checkpoint;
 use crate::metrics::{IterationMetrics, MetricsLog};
 use crate::ppo::{Ppo, PpoConfig, PpoError};
+use crate::selection::{SelectionConfig, Selector};
 use crate::storage::{RolloutStorage, Transition};
 use actor::config::{ActionSpaceKind, EnvConfig};
 use actor::reward::MAX_TERMS;
@@ -48,6 +49,9 @@ pub enum RunnerError {
     /// `init_policy` does not fit.
     #[error(transparent)]
     WarmStart(#[from] crate::warm_start::WarmStartError),
+    /// The evaluation during training.
+    #[error(transparent)]
+    Selection(#[from] crate::selection::SelectionError),
     /// Config.
     #[error("config: {0}")]
     Config(String),
@@ -87,6 +91,9 @@ pub struct TrainConfig {
     /// Start the actor from this policy file (path relative to the working directory;
     /// [`crate::warm_start`]); ignored when resuming from a checkpoint.
     pub init_policy: Option<PathBuf>,
+    /// Deterministic evaluation during training and the best snapshot
+    /// ([`crate::selection`]); off unless `eval.interval > 0`.
+    pub eval: SelectionConfig,
 }
 
 impl Default for TrainConfig {
@@ -105,6 +112,7 @@ impl Default for TrainConfig {
             save_interval: 25,
             stagger_episodes: true,
             init_policy: None,
+            eval: SelectionConfig::default(),
         }
     }
 }
@@ -163,6 +171,9 @@ impl TrainConfig {
         if self.name.is_empty() || self.name.contains(['/', '\\']) {
             return bad("name must be a plain non-empty string");
         }
+        self.eval
+            .validate()
+            .map_err(|e| RunnerError::Config(e.to_string()))?;
         Ok(())
     }
 
@@ -426,6 +437,18 @@ impl Runner {
         Ok(())
     }
 
+    /// Evaluate the current policy deterministically ([`crate::selection`]).
+    fn select(&self, sel: &mut Selector, log: &MetricsLog) -> Result<(), RunnerError> {
+        let wall_s = log.history.last().map_or(0.0, |m| m.wall_s);
+        sel.evaluate(
+            &self.export()?,
+            self.ppo.iteration,
+            self.ppo.env_steps,
+            wall_s,
+        )?;
+        Ok(())
+    }
+
     /// Train until `max_iterations` or `max_minutes`, with a progress bar; writes the
     /// metrics (CSV, MCAP, PNG), checkpoints and the final `policy.safetensors`.
     pub fn train(&mut self, progress: bool) -> Result<TrainOutcome, RunnerError> {
@@ -435,6 +458,12 @@ impl Runner {
         std::fs::write(
             self.out.join("config.toml"),
             toml::to_string(&self.cfg).unwrap_or_default(),
+        )?;
+        let mut sel = Selector::open(
+            self.cfg.eval.clone(),
+            self.cfg.env.clone(),
+            &self.out,
+            self.ppo.iteration,
         )?;
         let todo = self.cfg.max_iterations.saturating_sub(self.ppo.iteration);
         let bar = if progress {
@@ -471,9 +500,15 @@ impl Runner {
             if self.ppo.iteration % self.cfg.save_interval == 0 {
                 self.save()?;
             }
+            if sel.due(self.ppo.iteration) {
+                self.select(&mut sel, &log)?;
+            }
         }
         bar.finish();
         self.save()?;
+        if sel.due_final(self.ppo.iteration) {
+            self.select(&mut sel, &log)?;
+        }
         let policy_path = self.out.join("policy.safetensors");
         self.export()?.write_atomic(&policy_path)?;
         let png = log.finish()?;

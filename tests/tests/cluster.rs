@@ -170,6 +170,10 @@ fn local_mode_trains_an_asymmetric_critic() {
     let text = std::fs::read_to_string(&c.config).unwrap();
     let text = text.replace("obs = \"full\"", "obs = \"minimal\"\ncritic_obs = \"full\"");
     assert!(text.contains("critic_obs"));
+    // With the deterministic evaluation during training on (iteration 2 and the final 3).
+    let text = format!(
+        "{text}\n[eval]\ninterval = 2\nseeds = 1\nduration_s = 1.0\nmeasure_from_s = 0.4\n"
+    );
     std::fs::write(&c.config, text).unwrap();
     let mut learner = c.local(&[]);
     let st = learner.wait_exit(90).unwrap();
@@ -182,6 +186,22 @@ fn local_mode_trains_an_asymmetric_critic() {
     assert_eq!(
         p.meta.obs_layout().unwrap(),
         deploy::obs::ObsSpace::Minimal.layout()
+    );
+    let evals: Vec<serde_json::Value> = std::fs::read_to_string(c.run_dir.join("eval.jsonl"))
+        .expect("eval.jsonl")
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let its: Vec<u64> = evals
+        .iter()
+        .map(|e| e["iteration"].as_u64().unwrap())
+        .collect();
+    assert_eq!(its, vec![2, 3], "{evals:?}");
+    let best = deploy::policy::PolicyFile::load(c.run_dir.join("policy_best.safetensors")).unwrap();
+    assert_eq!(
+        best.meta.obs_layout().unwrap(),
+        deploy::obs::ObsSpace::Minimal.layout(),
+        "the best snapshot is the actor's policy, without the critic's terms"
     );
     for id in 0..2 {
         let log = c.run_dir.join(format!("actor-{id}.log"));

@@ -1,0 +1,218 @@
+//! Deterministic evaluation during training (`[eval]`): the score, `eval.jsonl`,
+//! `policy_best.safetensors` (the best snapshot, reproducible by `eval`), resume, config
+//! validation.
+
+use deploy::policy::PolicyFile;
+use learner::eval::{evaluate, EvalSpec};
+use learner::runner::{Runner, TrainConfig};
+use learner::selection::{score, Outcome, SelectionConfig, Selector, SnapshotScore};
+use std::path::Path;
+
+fn tiny(dir: &Path, iterations: u64) -> TrainConfig {
+    let mut c = TrainConfig::from_toml_str(&format!(
+        r#"
+name = "sel"
+num_envs = 4
+num_steps_per_env = 8
+threads = 2
+max_iterations = {iterations}
+save_interval = 2
+[env.command]
+vx = [0.3, 0.7]
+[ppo.model]
+actor_hidden_dims = [32, 32]
+critic_hidden_dims = [32, 32]
+[eval]
+interval = 2
+commands = [[0.5, 0.0, 0.0], [0.0, 0.0, 0.6]]
+seeds = 2
+duration_s = 1.0
+measure_from_s = 0.4
+"#
+    ))
+    .unwrap();
+    c.out_dir = Some(dir.to_path_buf());
+    c
+}
+
+/// A fresh scratch directory for one test.
+fn scratch(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("cpgrl-sel-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn history(dir: &Path) -> Vec<SnapshotScore> {
+    std::fs::read_to_string(dir.join(Selector::HISTORY))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn best(dir: &Path) -> SnapshotScore {
+    serde_json::from_slice(&std::fs::read(dir.join(Selector::BEST_JSON)).unwrap()).unwrap()
+}
+
+#[test]
+fn score_is_the_tracking_error_and_a_fall_is_worse_than_standing() {
+    let cmd = [0.5, -0.2, 0.6];
+    let perfect = Outcome {
+        fell: false,
+        v: cmd,
+    };
+    assert_eq!(score(cmd, &[perfect]), 0.0);
+    let still = Outcome {
+        fell: false,
+        v: [0.0; 3],
+    };
+    assert!((score(cmd, &[still]) - 1.3).abs() < 1e-12);
+    let fell = Outcome { fell: true, v: cmd };
+    assert!((score(cmd, &[fell]) - 2.3).abs() < 1e-12);
+    let nan = Outcome {
+        fell: false,
+        v: [f64::NAN, 0.0, 0.0],
+    };
+    assert!((score(cmd, &[perfect, nan]) - 1.15).abs() < 1e-12);
+}
+
+#[test]
+fn training_evaluates_snapshots_and_keeps_the_best_reproducibly() {
+    let dir = scratch("keep");
+    let mut r = Runner::new(tiny(dir.as_path(), 4), false).unwrap();
+    r.train(false).unwrap();
+    let h = history(dir.as_path());
+    // Iterations 2 and 4; the final policy is iteration 4's and is not evaluated twice.
+    assert_eq!(
+        h.iter().map(|s| s.iteration).collect::<Vec<_>>(),
+        vec![2, 4]
+    );
+    for s in &h {
+        assert_eq!(s.commands.len(), 2);
+        assert_eq!(s.robots, 4);
+        assert_eq!(s.policy_version, s.iteration);
+        assert!(s.score.is_finite() && s.score >= 0.0, "{s:?}");
+        let mean = s.commands.iter().map(|c| c.score).sum::<f64>() / 2.0;
+        assert!((s.score - mean).abs() < 1e-12);
+    }
+    let b = best(dir.as_path());
+    let min = h.iter().map(|s| s.score).fold(f64::INFINITY, f64::min);
+    assert!(
+        (b.score - min).abs() < 1e-12,
+        "policy_best.json is the lowest score"
+    );
+    let file = PolicyFile::load(dir.as_path().join(Selector::BEST_POLICY)).unwrap();
+    assert_eq!(file.meta.policy_version, b.policy_version);
+    assert!(dir.as_path().join(Selector::PLOT).exists());
+    // The best snapshot is reproducible: `eval` with the same robots gives its figures.
+    let cfg = SelectionConfig {
+        interval: 2,
+        ..tiny(dir.as_path(), 4).eval
+    };
+    for (c, want) in cfg.commands.iter().zip(&b.commands) {
+        let spec = EvalSpec {
+            command: *c,
+            seeds: cfg.seeds,
+            seed: cfg.seed,
+            duration_s: cfg.duration_s,
+            measure_from_s: cfg.measure_from_s,
+            h: Some(cfg.h),
+            g_c: Some(cfg.g_c),
+            ..EvalSpec::default()
+        };
+        let (res, _) = evaluate(&file, &tiny(dir.as_path(), 4).env, &spec).unwrap();
+        let robots: Vec<Outcome> = res
+            .per_seed
+            .iter()
+            .map(|s| Outcome {
+                fell: s.fell,
+                v: [s.vx, s.vy, s.wz],
+            })
+            .collect();
+        // (JSON keeps f64 to within an ulp.)
+        assert!((score(*c, &robots) - want.score).abs() < 1e-12);
+        assert_eq!(res.falls, want.falls);
+    }
+}
+
+#[test]
+fn a_resumed_run_continues_the_history_and_a_fresh_one_starts_it_over() {
+    let dir = scratch("resume");
+    Runner::new(tiny(dir.as_path(), 4), false)
+        .unwrap()
+        .train(false)
+        .unwrap();
+    let first = best(dir.as_path());
+    // A torn last line (a kill during the write) is skipped, not fatal.
+    let hist = dir.as_path().join(Selector::HISTORY);
+    let mut bytes = std::fs::read(&hist).unwrap();
+    bytes.extend_from_slice(b"{\"iteration\": 6, \"poli");
+    std::fs::write(&hist, bytes).unwrap();
+    Runner::new(tiny(dir.as_path(), 6), true)
+        .unwrap()
+        .train(false)
+        .unwrap();
+    let h = history(dir.as_path());
+    assert_eq!(
+        h.iter().map(|s| s.iteration).collect::<Vec<_>>(),
+        vec![2, 4, 6]
+    );
+    let b = best(dir.as_path());
+    assert!(b.score <= first.score, "{b:?} vs {first:?}");
+    let min = h.iter().map(|s| s.score).fold(f64::INFINITY, f64::min);
+    assert!((b.score - min).abs() < 1e-12);
+    // A fresh run in the same directory does not inherit the old run's best.
+    Runner::new(tiny(dir.as_path(), 2), false)
+        .unwrap()
+        .train(false)
+        .unwrap();
+    let h = history(dir.as_path());
+    assert_eq!(h.len(), 1);
+    assert_eq!(best(dir.as_path()).iteration, 2);
+}
+
+#[test]
+fn a_worse_snapshot_does_not_replace_the_best() {
+    let dir = scratch("worse");
+    Runner::new(tiny(dir.as_path(), 2), false)
+        .unwrap()
+        .train(false)
+        .unwrap();
+    // Pretend the best so far was perfect: nothing can beat a score of 0.
+    let mut b = best(dir.as_path());
+    b.score = 0.0;
+    std::fs::write(
+        dir.as_path().join(Selector::BEST_JSON),
+        serde_json::to_vec(&b).unwrap(),
+    )
+    .unwrap();
+    let before = std::fs::read(dir.as_path().join(Selector::BEST_POLICY)).unwrap();
+    let cfg = tiny(dir.as_path(), 2);
+    let mut sel = Selector::open(cfg.eval.clone(), cfg.env.clone(), dir.as_path(), 2).unwrap();
+    assert_eq!(sel.best().unwrap().score, 0.0);
+    assert!(!sel.due(2), "iteration 2 was evaluated already");
+    let policy = PolicyFile::load(dir.as_path().join("policy.safetensors")).unwrap();
+    let row = sel.evaluate(&policy, 3, 0, 0.0).unwrap();
+    assert!(row.score > 0.0);
+    assert_eq!(sel.best().unwrap().score, 0.0);
+    assert_eq!(
+        std::fs::read(dir.as_path().join(Selector::BEST_POLICY)).unwrap(),
+        before
+    );
+    assert_eq!(sel.history().len(), 2);
+}
+
+#[test]
+fn eval_section_is_validated() {
+    let e = TrainConfig::from_toml_str("[eval]\ninterval = 5\ncommands = []\n").unwrap_err();
+    assert!(e.to_string().contains("commands"), "{e}");
+    let e = TrainConfig::from_toml_str("[eval]\ninterval = 5\nbogus = 1\n").unwrap_err();
+    assert!(e.to_string().contains("bogus"), "{e}");
+    let e =
+        TrainConfig::from_toml_str("[eval]\ninterval = 5\nmeasure_from_s = 12.0\n").unwrap_err();
+    assert!(e.to_string().contains("measure_from_s"), "{e}");
+    // Off (the default) accepts anything else as it is.
+    let c = TrainConfig::from_toml_str("").unwrap();
+    assert_eq!(c.eval.interval, 0);
+}
