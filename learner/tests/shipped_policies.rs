@@ -119,3 +119,20 @@ fn forward_full_rand_follows_h_and_g_c_and_carries_load() {
     assert_eq!(l.falls, 0, "9 kg: {l:#?}");
     assert!(l.vx > 0.2, "9 kg: vx {}", l.vx);
 }
+
+/// Result 4 at a lower body height (the user's h): 15 kg added — 125 % of the robot —
+/// carried forward without a fall (measured 0.274 m/s over 10 seeds; 0.035 at h 0.30).
+#[test]
+fn forward_full_rand_carries_15_kg_at_h_0_22() {
+    let p = shipped("forward_full_rand.safetensors");
+    let r = run(
+        &p,
+        EvalSpec {
+            load_kg: 15.0,
+            h: Some(0.22),
+            ..EvalSpec::default()
+        },
+    );
+    assert_eq!(r.falls, 0, "15 kg at h 0.22: {r:#?}");
+    assert!(r.vx > 0.2, "15 kg at h 0.22: vx {}", r.vx);
+}
