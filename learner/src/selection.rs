@@ -16,7 +16,7 @@
 //! |vx − vx*| + |vy − vy*| + |ωz − ωz*| (means over the measurement window, body frame); a
 //! robot that falls counts 1 + |vx*| + |vy*| + |ωz*| — worse than standing still by 1.
 
-use crate::eval::{self, EvalError, EvalSpec};
+use crate::eval::{self, EvalError, EvalResult, EvalSpec};
 use actor::config::EnvConfig;
 use deploy::policy::{write_atomic_bytes, PolicyFile};
 use plotters::prelude::*;
@@ -119,6 +119,24 @@ impl SelectionConfig {
         Ok(())
     }
 
+    /// The `eval` run of one command (training randomization off, deterministic).
+    pub fn spec(&self, command: [f64; 3]) -> EvalSpec {
+        EvalSpec {
+            command,
+            load_kg: 0.0,
+            h: Some(self.h),
+            g_c: Some(self.g_c),
+            seeds: self.seeds,
+            seed: self.seed,
+            duration_s: self.duration_s,
+            measure_from_s: self.measure_from_s,
+            schedule: Vec::new(),
+            randomize: false,
+            record: false,
+            action_std: 0.0,
+        }
+    }
+
     /// True when iteration `it` is an evaluation iteration.
     pub fn due(&self, it: u64) -> bool {
         self.interval > 0 && it % self.interval == 0
@@ -149,6 +167,17 @@ pub fn score(command: [f64; 3], robots: &[Outcome]) -> f64 {
         })
         .sum();
     sum / robots.len() as f64
+}
+
+/// Every robot's outcome in an `eval` result.
+pub fn outcomes(r: &EvalResult) -> Vec<Outcome> {
+    r.per_seed
+        .iter()
+        .map(|s| Outcome {
+            fell: s.fell,
+            v: [s.vx, s.vy, s.wz],
+        })
+        .collect()
 }
 
 /// One command's figures in an evaluation.
@@ -323,29 +352,8 @@ impl Selector {
         let t0 = Instant::now();
         let mut commands = Vec::with_capacity(self.cfg.commands.len());
         for &command in &self.cfg.commands {
-            let spec = EvalSpec {
-                command,
-                load_kg: 0.0,
-                h: Some(self.cfg.h),
-                g_c: Some(self.cfg.g_c),
-                seeds: self.cfg.seeds,
-                seed: self.cfg.seed,
-                duration_s: self.cfg.duration_s,
-                measure_from_s: self.cfg.measure_from_s,
-                schedule: Vec::new(),
-                randomize: false,
-                record: false,
-                action_std: 0.0,
-            };
-            let (r, _) = eval::evaluate(policy, &self.env, &spec)?;
-            let robots: Vec<Outcome> = r
-                .per_seed
-                .iter()
-                .map(|s| Outcome {
-                    fell: s.fell,
-                    v: [s.vx, s.vy, s.wz],
-                })
-                .collect();
+            let (r, _) = eval::evaluate(policy, &self.env, &self.cfg.spec(command))?;
+            let robots = outcomes(&r);
             commands.push(CommandScore {
                 command,
                 score: score(command, &robots),

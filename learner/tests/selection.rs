@@ -3,9 +3,9 @@
 //! validation.
 
 use deploy::policy::PolicyFile;
-use learner::eval::{evaluate, EvalSpec};
+use learner::eval::evaluate;
 use learner::runner::{Runner, TrainConfig};
-use learner::selection::{score, Outcome, SelectionConfig, Selector, SnapshotScore};
+use learner::selection::{outcomes, score, Outcome, SelectionConfig, Selector, SnapshotScore};
 use std::path::Path;
 
 fn tiny(dir: &Path, iterations: u64) -> TrainConfig {
@@ -111,25 +111,8 @@ fn training_evaluates_snapshots_and_keeps_the_best_reproducibly() {
         ..tiny(dir.as_path(), 4).eval
     };
     for (c, want) in cfg.commands.iter().zip(&b.commands) {
-        let spec = EvalSpec {
-            command: *c,
-            seeds: cfg.seeds,
-            seed: cfg.seed,
-            duration_s: cfg.duration_s,
-            measure_from_s: cfg.measure_from_s,
-            h: Some(cfg.h),
-            g_c: Some(cfg.g_c),
-            ..EvalSpec::default()
-        };
-        let (res, _) = evaluate(&file, &tiny(dir.as_path(), 4).env, &spec).unwrap();
-        let robots: Vec<Outcome> = res
-            .per_seed
-            .iter()
-            .map(|s| Outcome {
-                fell: s.fell,
-                v: [s.vx, s.vy, s.wz],
-            })
-            .collect();
+        let (res, _) = evaluate(&file, &tiny(dir.as_path(), 4).env, &cfg.spec(*c)).unwrap();
+        let robots = outcomes(&res);
         // (JSON keeps f64 to within an ulp.)
         assert!((score(*c, &robots) - want.score).abs() < 1e-12);
         assert_eq!(res.falls, want.falls);
