@@ -225,6 +225,9 @@ impl MetricsLog {
                 },
                 &json,
             )?;
+            // Close the chunk: a live run's file (or a killed one's, whose summary is
+            // never written) reads up to the last row, not just its header.
+            w.flush()?;
             self.seq += 1;
         }
         self.history.push(m);
