@@ -263,6 +263,8 @@ pub fn env_config_for(
     cfg.obs = obs;
     // A training config's critic-only terms: an evaluation has no critic.
     cfg.critic_obs = None;
+    // Nor a training aid's random start direction: robots start stepping straight ahead.
+    cfg.cpg.init_phi_common = [0.0, 0.0];
     cfg.action_space = action;
     cfg.command.vx = [spec.command[0]; 2];
     cfg.command.vy = [spec.command[1]; 2];

@@ -2,6 +2,7 @@
 //! `policy_best.safetensors` (the best snapshot, reproducible by `eval`), resume, config
 //! validation.
 
+use actor::config::EnvConfig;
 use deploy::policy::PolicyFile;
 use learner::eval::evaluate;
 use learner::runner::{Runner, TrainConfig};
@@ -19,6 +20,8 @@ max_iterations = {iterations}
 save_interval = 2
 [env.command]
 vx = [0.3, 0.7]
+[env.cpg]
+init_phi_common = [-3.14, 3.14]
 [ppo.model]
 actor_hidden_dims = [32, 32]
 critic_hidden_dims = [32, 32]
@@ -105,13 +108,15 @@ fn training_evaluates_snapshots_and_keeps_the_best_reproducibly() {
     let file = PolicyFile::load(dir.as_path().join(Selector::BEST_POLICY)).unwrap();
     assert_eq!(file.meta.policy_version, b.policy_version);
     assert!(dir.as_path().join(Selector::PLOT).exists());
-    // The best snapshot is reproducible: `eval` with the same robots gives its figures.
+    // The best snapshot is reproducible: `eval` with the same robots gives its figures …
     let cfg = SelectionConfig {
         interval: 2,
         ..tiny(dir.as_path(), 4).eval
     };
     for (c, want) in cfg.commands.iter().zip(&b.commands) {
-        let (res, _) = evaluate(&file, &tiny(dir.as_path(), 4).env, &cfg.spec(*c)).unwrap();
+        // … and so is `eval <file>` without the training config: the training-only
+        // random start direction (`init_phi_common`) is not part of an evaluation.
+        let (res, _) = evaluate(&file, &EnvConfig::default(), &cfg.spec(*c)).unwrap();
         let robots = outcomes(&res);
         // (JSON keeps f64 to within an ulp.)
         assert!((score(*c, &robots) - want.score).abs() < 1e-12);
