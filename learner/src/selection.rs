@@ -78,8 +78,8 @@ impl Default for SelectionConfig {
             commands: vec![[0.5, 0.0, 0.0]],
             seeds: 4,
             seed: 2000,
-            duration_s: 10.0,
-            measure_from_s: 3.0,
+            duration_s: 20.0,
+            measure_from_s: 5.0,
             h: 0.30,
             g_c: 0.07,
         }
