@@ -198,7 +198,7 @@ fn eval_section_is_validated() {
     let e = TrainConfig::from_toml_str("[eval]\ninterval = 5\nbogus = 1\n").unwrap_err();
     assert!(e.to_string().contains("bogus"), "{e}");
     let e =
-        TrainConfig::from_toml_str("[eval]\ninterval = 5\nmeasure_from_s = 12.0\n").unwrap_err();
+        TrainConfig::from_toml_str("[eval]\ninterval = 5\nmeasure_from_s = 25.0\n").unwrap_err();
     assert!(e.to_string().contains("measure_from_s"), "{e}");
     // Off (the default) accepts anything else as it is.
     let c = TrainConfig::from_toml_str("").unwrap();
