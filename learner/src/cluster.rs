@@ -954,8 +954,11 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         if ppo.iteration % cfg.save_interval == 0 {
             save(&ppo, &cfg, &out, &bc)?;
         }
+        // The deterministic evaluation ([`crate::selection`]); the actors keep
+        // collecting meanwhile (their chunks wait in the inbox).
         if sel.due(ppo.iteration) {
-            select(&ppo, &bc, &mut sel, &log)?;
+            let policy = ppo.export_policy(bc.meta.clone())?;
+            sel.evaluate(&policy, ppo.iteration, log.wall_s())?;
         }
     }
     bar.finish();
@@ -964,7 +967,8 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
     result?;
     save(&ppo, &cfg, &out, &bc)?;
     if sel.due_final(ppo.iteration) {
-        select(&ppo, &bc, &mut sel, &log)?;
+        let policy = ppo.export_policy(bc.meta.clone())?;
+        sel.evaluate(&policy, ppo.iteration, log.wall_s())?;
     }
     // Final policy: file + `policy/final`.
     let (file, policy) = bc.publish(&ppo)?;
@@ -1001,20 +1005,6 @@ fn rt_block(
         .priority(Priority::DataLow)
         .wait()
         .map_err(zerr)
-}
-
-/// Evaluate the learner's current policy deterministically ([`crate::selection`]); the
-/// actors keep collecting meanwhile (their chunks wait in the inbox).
-fn select(
-    ppo: &Ppo,
-    bc: &Broadcaster,
-    sel: &mut crate::selection::Selector,
-    log: &MetricsLog,
-) -> Result<(), ClusterError> {
-    let wall_s = log.history.last().map_or(0.0, |m| m.wall_s);
-    let policy = ppo.export_policy(bc.meta.clone())?;
-    sel.evaluate(&policy, ppo.iteration, ppo.env_steps, wall_s)?;
-    Ok(())
 }
 
 fn save(ppo: &Ppo, cfg: &TrainConfig, out: &Path, bc: &Broadcaster) -> Result<(), ClusterError> {

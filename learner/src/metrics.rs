@@ -127,7 +127,7 @@ impl MetricsLog {
             }
             std::fs::remove_file(&keep)?;
         }
-        log.wall_offset_s = log.history.last().map_or(0.0, |m| m.wall_s);
+        log.wall_offset_s = log.wall_s();
         Ok(log)
     }
 
@@ -166,6 +166,12 @@ impl MetricsLog {
             wall_offset_s: 0.0,
             history: Vec::new(),
         })
+    }
+
+    /// Wall-clock seconds of the last row (a resumed run's continue the old ones); 0
+    /// before the first.
+    pub fn wall_s(&self) -> f64 {
+        self.history.last().map_or(0.0, |m| m.wall_s)
     }
 
     /// Append one row.
@@ -330,6 +336,37 @@ fn finite_range(v: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The chart of one panel of a training plot: `caption` on top, env steps (millions) on
+/// x over [0, `xmax`], `y` on y, the mesh drawn. Shared by the training curve and the
+/// evaluation curve ([`crate::selection::plot`]).
+pub(crate) fn steps_chart<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    xmax: f64,
+    y: std::ops::Range<f64>,
+) -> Result<
+    ChartContext<
+        'a,
+        BitMapBackend<'b>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    String,
+> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 22))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..xmax, y)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("env steps (millions)")
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
 /// Draw mean return, vx tracking error and episode length against env steps.
 pub fn plot_training_curve(h: &[IterationMetrics], path: &Path) -> Result<(), MetricsError> {
     let err = |e: String| MetricsError::Plot(e);
@@ -349,18 +386,7 @@ pub fn plot_training_curve(h: &[IterationMetrics], path: &Path) -> Result<(), Me
     ];
     for (area, (name, f)) in areas.iter().zip(series.iter()) {
         let (lo, hi) = finite_range(h.iter().map(f));
-        let mut chart = ChartBuilder::on(area)
-            .caption(*name, ("sans-serif", 22))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..xmax, lo..hi)
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("env steps (millions)")
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
+        let mut chart = steps_chart(area, name, xmax, lo..hi).map_err(err)?;
         chart
             .draw_series(LineSeries::new(
                 h.iter()

@@ -437,18 +437,6 @@ impl Runner {
         Ok(())
     }
 
-    /// Evaluate the current policy deterministically ([`crate::selection`]).
-    fn select(&self, sel: &mut Selector, log: &MetricsLog) -> Result<(), RunnerError> {
-        let wall_s = log.history.last().map_or(0.0, |m| m.wall_s);
-        sel.evaluate(
-            &self.export()?,
-            self.ppo.iteration,
-            self.ppo.env_steps,
-            wall_s,
-        )?;
-        Ok(())
-    }
-
     /// Train until `max_iterations` or `max_minutes`, with a progress bar; writes the
     /// metrics (CSV, MCAP, PNG), checkpoints and the final `policy.safetensors`.
     pub fn train(&mut self, progress: bool) -> Result<TrainOutcome, RunnerError> {
@@ -501,13 +489,13 @@ impl Runner {
                 self.save()?;
             }
             if sel.due(self.ppo.iteration) {
-                self.select(&mut sel, &log)?;
+                sel.evaluate(&self.export()?, self.ppo.iteration, log.wall_s())?;
             }
         }
         bar.finish();
         self.save()?;
         if sel.due_final(self.ppo.iteration) {
-            self.select(&mut sel, &log)?;
+            sel.evaluate(&self.export()?, self.ppo.iteration, log.wall_s())?;
         }
         let policy_path = self.out.join("policy.safetensors");
         self.export()?.write_atomic(&policy_path)?;

@@ -220,6 +220,13 @@ pub struct SnapshotScore {
     pub eval_s: f64,
 }
 
+/// One line of `eval.jsonl`.
+fn json_line(r: &SnapshotScore, path: &Path) -> Result<Vec<u8>, SelectionError> {
+    let mut line = serde_json::to_vec(r).map_err(|e| SelectionError::Json(path.into(), e))?;
+    line.push(b'\n');
+    Ok(line)
+}
+
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
@@ -231,7 +238,6 @@ pub struct Selector {
     dir: PathBuf,
     history: Vec<SnapshotScore>,
     best: Option<SnapshotScore>,
-    last_iteration: Option<u64>,
 }
 
 impl Selector {
@@ -261,7 +267,6 @@ impl Selector {
             dir: dir.to_path_buf(),
             history: Vec::new(),
             best: None,
-            last_iteration: None,
         };
         if s.cfg.interval == 0 {
             return Ok(s);
@@ -296,10 +301,7 @@ impl Selector {
             // Rewrite without the dropped lines.
             let mut bytes = Vec::new();
             for r in &s.history {
-                bytes.extend(
-                    serde_json::to_vec(r).map_err(|e| SelectionError::Json(hist.clone(), e))?,
-                );
-                bytes.push(b'\n');
+                bytes.extend(json_line(r, &hist)?);
             }
             write_atomic_bytes(&hist, &bytes)?;
         }
@@ -311,7 +313,6 @@ impl Selector {
                 s.best = Some(b);
             }
         }
-        s.last_iteration = s.history.last().map(|r| r.iteration);
         Ok(s)
     }
 
@@ -330,23 +331,26 @@ impl Selector {
         self.best.as_ref()
     }
 
+    fn evaluated(&self, it: u64) -> bool {
+        self.history.last().is_some_and(|r| r.iteration == it)
+    }
+
     /// True when iteration `it` should be evaluated and has not been.
     pub fn due(&self, it: u64) -> bool {
-        self.cfg.due(it) && self.last_iteration != Some(it)
+        self.cfg.due(it) && !self.evaluated(it)
     }
 
     /// True when the final policy at iteration `it` still needs its evaluation.
     pub fn due_final(&self, it: u64) -> bool {
-        self.cfg.interval > 0 && self.last_iteration != Some(it)
+        self.cfg.interval > 0 && !self.evaluated(it)
     }
 
-    /// Evaluate `policy` (version `policy_version`, at `iteration` / `env_steps` /
-    /// `wall_s`), append it to the history, keep it if it is the best, redraw the plot.
+    /// Evaluate `policy` (its version and env steps from its metadata) at `iteration`
+    /// and `wall_s`, append it to the history, keep it if it is the best, redraw the plot.
     pub fn evaluate(
         &mut self,
         policy: &PolicyFile,
         iteration: u64,
-        env_steps: u64,
         wall_s: f64,
     ) -> Result<SnapshotScore, SelectionError> {
         let t0 = Instant::now();
@@ -367,7 +371,7 @@ impl Selector {
         let row = SnapshotScore {
             iteration,
             policy_version: policy.meta.policy_version,
-            env_steps,
+            env_steps: policy.meta.trained_env_steps,
             wall_s,
             score: commands.iter().map(|c| c.score).sum::<f64>() / n,
             falls: commands.iter().map(|c| c.falls).sum(),
@@ -376,9 +380,7 @@ impl Selector {
             eval_s: t0.elapsed().as_secs_f64(),
         };
         let hist = self.dir.join(Self::HISTORY);
-        let mut line =
-            serde_json::to_vec(&row).map_err(|e| SelectionError::Json(hist.clone(), e))?;
-        line.push(b'\n');
+        let line = json_line(&row, &hist)?;
         let mut f = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -395,7 +397,6 @@ impl Selector {
             self.best = Some(row.clone());
         }
         self.history.push(row.clone());
-        self.last_iteration = Some(iteration);
         plot(&self.history, &self.dir.join(Self::PLOT))?;
         tracing::info!(
             iteration,
@@ -441,18 +442,7 @@ pub fn plot(h: &[SnapshotScore], path: &Path) -> Result<(), SelectionError> {
             .fold(0.0f64, f64::max)
             .max(1e-3)
             * 1.1;
-        let mut chart = ChartBuilder::on(area)
-            .caption(*name, ("sans-serif", 20))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..xmax, 0.0..hi)
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("env steps (millions)")
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
+        let mut chart = crate::metrics::steps_chart(area, name, xmax, 0.0..hi).map_err(err)?;
         let pts: Vec<(f64, f64)> = h
             .iter()
             .filter(|r| f(r).is_finite())

@@ -46,6 +46,14 @@ fn scratch(name: &str) -> std::path::PathBuf {
     d
 }
 
+/// Train `tiny` to `iterations` in `dir`, fresh or resumed.
+fn train(dir: &Path, iterations: u64, resume: bool) {
+    Runner::new(tiny(dir, iterations), resume)
+        .unwrap()
+        .train(false)
+        .unwrap();
+}
+
 fn history(dir: &Path) -> Vec<SnapshotScore> {
     std::fs::read_to_string(dir.join(Selector::HISTORY))
         .unwrap()
@@ -83,8 +91,7 @@ fn score_is_the_tracking_error_and_a_fall_is_worse_than_standing() {
 #[test]
 fn training_evaluates_snapshots_and_keeps_the_best_reproducibly() {
     let dir = scratch("keep");
-    let mut r = Runner::new(tiny(dir.as_path(), 4), false).unwrap();
-    r.train(false).unwrap();
+    train(&dir, 4, false);
     let h = history(dir.as_path());
     // Iterations 2 and 4; the final policy is iteration 4's and is not evaluated twice.
     assert_eq!(
@@ -127,20 +134,14 @@ fn training_evaluates_snapshots_and_keeps_the_best_reproducibly() {
 #[test]
 fn a_resumed_run_continues_the_history_and_a_fresh_one_starts_it_over() {
     let dir = scratch("resume");
-    Runner::new(tiny(dir.as_path(), 4), false)
-        .unwrap()
-        .train(false)
-        .unwrap();
+    train(&dir, 4, false);
     let first = best(dir.as_path());
     // A torn last line (a kill during the write) is skipped, not fatal.
     let hist = dir.as_path().join(Selector::HISTORY);
     let mut bytes = std::fs::read(&hist).unwrap();
     bytes.extend_from_slice(b"{\"iteration\": 6, \"poli");
     std::fs::write(&hist, bytes).unwrap();
-    Runner::new(tiny(dir.as_path(), 6), true)
-        .unwrap()
-        .train(false)
-        .unwrap();
+    train(&dir, 6, true);
     let h = history(dir.as_path());
     assert_eq!(
         h.iter().map(|s| s.iteration).collect::<Vec<_>>(),
@@ -151,10 +152,7 @@ fn a_resumed_run_continues_the_history_and_a_fresh_one_starts_it_over() {
     let min = h.iter().map(|s| s.score).fold(f64::INFINITY, f64::min);
     assert!((b.score - min).abs() < 1e-12);
     // A fresh run in the same directory does not inherit the old run's best.
-    Runner::new(tiny(dir.as_path(), 2), false)
-        .unwrap()
-        .train(false)
-        .unwrap();
+    train(&dir, 2, false);
     let h = history(dir.as_path());
     assert_eq!(h.len(), 1);
     assert_eq!(best(dir.as_path()).iteration, 2);
@@ -163,10 +161,7 @@ fn a_resumed_run_continues_the_history_and_a_fresh_one_starts_it_over() {
 #[test]
 fn a_worse_snapshot_does_not_replace_the_best() {
     let dir = scratch("worse");
-    Runner::new(tiny(dir.as_path(), 2), false)
-        .unwrap()
-        .train(false)
-        .unwrap();
+    train(&dir, 2, false);
     // Pretend the best so far was perfect: nothing can beat a score of 0.
     let mut b = best(dir.as_path());
     b.score = 0.0;
@@ -181,7 +176,7 @@ fn a_worse_snapshot_does_not_replace_the_best() {
     assert_eq!(sel.best().unwrap().score, 0.0);
     assert!(!sel.due(2), "iteration 2 was evaluated already");
     let policy = PolicyFile::load(dir.as_path().join("policy.safetensors")).unwrap();
-    let row = sel.evaluate(&policy, 3, 0, 0.0).unwrap();
+    let row = sel.evaluate(&policy, 3, 0.0).unwrap();
     assert!(row.score > 0.0);
     assert_eq!(sel.best().unwrap().score, 0.0);
     assert_eq!(
