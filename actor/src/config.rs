@@ -59,6 +59,45 @@ pub struct CommandConfig {
     pub yaw_rate: Range,
     /// Resampling period (s).
     pub resample_s: f64,
+    /// Widen the ranges over the first policy versions (none: the full ranges from the
+    /// start).
+    pub curriculum: Option<CommandCurriculum>,
+}
+
+/// A command curriculum on the policy version (Isaac Lab's `modify_command_ranges` on a
+/// schedule; legged_gym widens vx* on tracking success instead): at version 0 commands
+/// are drawn from these ranges, which move linearly to [`CommandConfig`]'s own ranges
+/// at version `iterations`, then stay there. The version is the learner's update count,
+/// so a resumed run and every actor of a cluster see the same ranges.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandCurriculum {
+    /// vx* range at version 0 (m/s).
+    pub vx: Range,
+    /// vy* range at version 0 (m/s).
+    pub vy: Range,
+    /// ωz* range at version 0 (rad/s).
+    pub yaw_rate: Range,
+    /// Policy versions until the full ranges.
+    pub iterations: u64,
+}
+
+impl CommandConfig {
+    /// The (vx*, vy*, ωz*) ranges at policy version `version`.
+    pub fn ranges_at(&self, version: u64) -> [Range; 3] {
+        let full = [self.vx, self.vy, self.yaw_rate];
+        let Some(c) = self.curriculum else {
+            return full;
+        };
+        let t = (version as f64 / c.iterations.max(1) as f64).min(1.0);
+        let start = [c.vx, c.vy, c.yaw_rate];
+        std::array::from_fn(|k| {
+            [
+                start[k][0] + t * (full[k][0] - start[k][0]),
+                start[k][1] + t * (full[k][1] - start[k][1]),
+            ]
+        })
+    }
 }
 
 impl CommandConfig {
@@ -68,6 +107,7 @@ impl CommandConfig {
         vy: [0.0, 0.0],
         yaw_rate: [0.0, 0.0],
         resample_s: 5.0,
+        curriculum: None,
     };
     /// The paper's omnidirectional task: vx*, vy* ∈ [−1, 1] m/s, ωz* ∈ [−1, 1] rad/s.
     pub const OMNI: Self = Self {
@@ -75,6 +115,7 @@ impl CommandConfig {
         vy: [-1.0, 1.0],
         yaw_rate: [-1.0, 1.0],
         resample_s: 5.0,
+        curriculum: None,
     };
     /// The minimal-observation task: vx* = 0.5 only.
     pub const FIXED_HALF: Self = Self {
@@ -82,6 +123,7 @@ impl CommandConfig {
         vy: [0.0, 0.0],
         yaw_rate: [0.0, 0.0],
         resample_s: 5.0,
+        curriculum: None,
     };
 }
 
@@ -329,6 +371,16 @@ impl EnvConfig {
         check_range("command.vx", self.command.vx, -3.0, 3.0)?;
         check_range("command.vy", self.command.vy, -3.0, 3.0)?;
         check_range("command.yaw_rate", self.command.yaw_rate, -3.0, 3.0)?;
+        if let Some(c) = self.command.curriculum {
+            check_range("command.curriculum.vx", c.vx, -3.0, 3.0)?;
+            check_range("command.curriculum.vy", c.vy, -3.0, 3.0)?;
+            check_range("command.curriculum.yaw_rate", c.yaw_rate, -3.0, 3.0)?;
+            check(
+                "command.curriculum.iterations",
+                c.iterations >= 1,
+                "must be at least 1",
+            )?;
+        }
         check_range("cpg.h", self.cpg.h, 0.1, 0.38)?;
         check_range("cpg.g_c", self.cpg.g_c, 0.0, 0.2)?;
         check_range("cpg.g_p", self.cpg.g_p, 0.0, 0.05)?;

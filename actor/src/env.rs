@@ -215,6 +215,8 @@ pub struct EnvBatch {
     max_steps: u64,
     resample_steps: u64,
     push_steps: u64,
+    /// The policy version acting (the command curriculum's clock).
+    policy_version: u64,
     /// Non-finite states seen (each terminates its episode).
     pub nonfinite_states: u64,
 }
@@ -312,6 +314,7 @@ impl EnvBatch {
             max_steps,
             resample_steps,
             push_steps,
+            policy_version: 0,
             nonfinite_states: 0,
         };
         for i in 0..n {
@@ -365,13 +368,19 @@ impl EnvBatch {
         }
     }
 
+    /// Tell the batch which policy version acts from now on: commands drawn after this
+    /// come from `command.ranges_at(version)` (the curriculum; no effect without one).
+    pub fn set_policy_version(&mut self, version: u64) {
+        self.policy_version = version;
+    }
+
     fn sample_command(&mut self, i: usize) {
-        let c = self.cfg.command;
+        let [vx, vy, yaw_rate] = self.cfg.command.ranges_at(self.policy_version);
         let e = &mut self.envs[i];
         e.command = [
-            uniform(&mut e.rng, c.vx),
-            uniform(&mut e.rng, c.vy),
-            uniform(&mut e.rng, c.yaw_rate),
+            uniform(&mut e.rng, vx),
+            uniform(&mut e.rng, vy),
+            uniform(&mut e.rng, yaw_rate),
         ];
     }
 

@@ -144,7 +144,8 @@ impl Chunk {
     }
 }
 
-/// Collect `steps` policy steps from `venv` with one policy per thread into `chunk`.
+/// Collect `steps` policy steps from `venv` with one policy per thread into `chunk`; the
+/// environments are told `policy_version` (the command curriculum's clock).
 pub fn collect<P: BatchPolicy>(
     venv: &mut VecEnv,
     policies: &mut [P],
@@ -156,6 +157,7 @@ pub fn collect<P: BatchPolicy>(
     let n = venv.num_envs();
     let d = venv.obs_dim();
     let m = steps * n;
+    venv.set_policy_version(policy_version);
     chunk.num_steps = steps;
     chunk.num_envs = n;
     chunk.obs_dim = d;

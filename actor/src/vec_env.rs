@@ -154,6 +154,13 @@ impl VecEnv {
         &mut self.batches
     }
 
+    /// The policy version acting from now on (see [`EnvBatch::set_policy_version`]).
+    pub fn set_policy_version(&mut self, version: u64) {
+        for b in &mut self.batches {
+            b.set_policy_version(version);
+        }
+    }
+
     /// Stagger episode starts (see [`EnvBatch::stagger_episodes`]).
     pub fn stagger_episodes(&mut self) {
         for b in &mut self.batches {

@@ -331,3 +331,80 @@ fn init_phi_common_is_validated() {
     let e = cfg.validate().unwrap_err().to_string();
     assert!(e.contains("cpg.init_phi_common"), "{e}");
 }
+
+/// `command.curriculum` draws from its own ranges at version 0, from ranges moved
+/// linearly toward the full ones in between, and from the full ranges from
+/// `iterations` on.
+#[test]
+fn command_curriculum_widens_with_the_policy_version() {
+    use actor::config::CommandCurriculum;
+    let cfg = EnvConfig {
+        command: CommandConfig {
+            curriculum: Some(CommandCurriculum {
+                vx: [0.2, 1.0],
+                vy: [0.0, 0.0],
+                yaw_rate: [0.0, 0.0],
+                iterations: 100,
+            }),
+            ..CommandConfig::OMNI
+        },
+        ..EnvConfig::default()
+    };
+    cfg.validate().unwrap();
+    // Closed form: halfway, each bound is the mean of its start and full value.
+    let half = cfg.command.ranges_at(50);
+    let want = [[-0.4, 1.0], [-0.5, 0.5], [-0.5, 0.5]];
+    for (h, w) in half.iter().flatten().zip(want.iter().flatten()) {
+        assert!((h - w).abs() < 1e-12, "{half:?}");
+    }
+    assert_eq!(cfg.command.ranges_at(100), cfg.command.ranges_at(10_000));
+    assert_eq!(cfg.command.ranges_at(100)[1], [-1.0, 1.0]);
+
+    let n = 64;
+    let mut b = EnvBatch::new(Arc::new(cfg), model(), n, 0, 5);
+    let commands = |b: &mut EnvBatch| -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|i| {
+                b.reset_env(i);
+                b.envs[i].command
+            })
+            .collect()
+    };
+    for c in commands(&mut b) {
+        assert!(
+            (0.2..=1.0).contains(&c[0]) && c[1] == 0.0 && c[2] == 0.0,
+            "{c:?}"
+        );
+    }
+    b.set_policy_version(50);
+    let mid = commands(&mut b);
+    for c in &mid {
+        assert!((-0.4..=1.0).contains(&c[0]), "{c:?}");
+        assert!(c[1].abs() <= 0.5 && c[2].abs() <= 0.5, "{c:?}");
+    }
+    assert!(mid.iter().any(|c| c[0] < 0.2) && mid.iter().any(|c| c[1].abs() > 0.25));
+    b.set_policy_version(300);
+    let full = commands(&mut b);
+    assert!(full.iter().any(|c| c[1] > 0.6) && full.iter().any(|c| c[2] < -0.6));
+}
+
+#[test]
+fn command_curriculum_is_validated() {
+    let parsed: Result<EnvConfig, _> = toml::from_str(
+        "[command]\nvx = [-1.0, 1.0]\n[command.curriculum]\nvx = [0.2, 1.0]\nvy = [0.0, 0.0]\n\
+         yaw_rate = [0.0, 0.0]\niterations = 10\nspeed = 2\n",
+    );
+    let e = parsed.unwrap_err().to_string();
+    assert!(e.contains("speed"), "{e}");
+    let mut cfg: EnvConfig = toml::from_str(
+        "[command]\nvx = [-1.0, 1.0]\n[command.curriculum]\nvx = [0.2, 1.0]\nvy = [0.0, 0.0]\n\
+         yaw_rate = [0.0, 0.0]\niterations = 0\n",
+    )
+    .unwrap();
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("command.curriculum.iterations"), "{e}");
+    cfg.command.curriculum.as_mut().unwrap().iterations = 10;
+    cfg.command.curriculum.as_mut().unwrap().vy = [0.5, -0.5];
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("command.curriculum.vy"), "{e}");
+}

@@ -220,3 +220,36 @@ fn mcap_and_plots_are_written() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An open-loop gait held at a stepping direction φ walks that way: with every φ at
+/// +π/2 the feet stroke along the hip frame's y (y = −d_step(r−1)cosθ sinφ), the trunk
+/// moves to the left, at −π/2 to the right, at π backwards. The amplitude is the
+/// lateral-safe μ 1.3 (at μ 1.5 the sideways trot rolls over: docs/results.md, 2d).
+#[test]
+fn open_loop_gait_walks_in_its_phi_direction() {
+    let layout = obs_layout(ObsSpace::Full, ActionSpaceKind::Cpg);
+    let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
+    let sp = deploy::cpg::CpgSetpoints {
+        mu: [1.3; 4],
+        omega_hz: [2.25; 4],
+        psi_hz: [0.0; 4],
+    };
+    let u = deploy::action::CpgActionMap::PAPER.unmap(&sp);
+    let policy = eval::constant_policy(meta, layout.dim(), u);
+    let run = |phi: f64| {
+        let mut cfg = EnvConfig::default();
+        cfg.cpg.init_phi = [phi, phi];
+        eval::evaluate(&policy, &cfg, &spec(2, 8.0))
+            .expect("eval")
+            .0
+    };
+    let left = run(std::f64::consts::FRAC_PI_2);
+    assert_eq!(left.falls, 0, "{left:#?}");
+    assert!(left.vy > 0.25 && left.vx.abs() < 0.2, "{left:#?}");
+    let right = run(-std::f64::consts::FRAC_PI_2);
+    assert_eq!(right.falls, 0, "{right:#?}");
+    assert!(right.vy < -0.25 && right.vx.abs() < 0.2, "{right:#?}");
+    let back = run(std::f64::consts::PI);
+    assert_eq!(back.falls, 0, "{back:#?}");
+    assert!(back.vx < -0.25 && back.vy.abs() < 0.1, "{back:#?}");
+}

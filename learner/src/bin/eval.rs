@@ -20,12 +20,20 @@ use std::path::PathBuf;
 #[command(name = "eval", about = "Evaluate a cpgrl policy in the rapier A1")]
 struct Cli {
     /// Policy file (safetensors).
-    #[arg(required_unless_present = "zero_policy")]
+    #[arg(required_unless_present_any = ["zero_policy", "open_loop"])]
     policy: Option<PathBuf>,
     /// Evaluate the zero-output CPG-RL network instead (mid-range setpoints μ 1.5,
     /// ω 2.25 Hz, ψ 0: the open-loop baseline), with obs_full.
     #[arg(long, conflicts_with = "policy")]
     zero_policy: bool,
+    /// Evaluate an open-loop CPG gait instead: every leg holds `mu,omega,psi` (ω, ψ in
+    /// Hz), with obs_full.
+    #[arg(long, conflicts_with_all = ["policy", "zero_policy"], value_name = "MU,OMEGA,PSI")]
+    open_loop: Option<String>,
+    /// Start every leg's orientation φ at this angle (rad; default: the config's
+    /// `init_phi` spread around 0): the open-loop gait's stepping direction.
+    #[arg(long, allow_hyphen_values = true)]
+    phi: Option<f64>,
     /// Training config whose `env` section to use (default: the built-in paper env).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -154,11 +162,14 @@ fn main() -> Result<()> {
             .build_global()
             .context("thread pool")?;
     }
-    let policy_path = cli
-        .policy
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("zero_policy"));
-    let policy = if cli.zero_policy {
+    let policy_path = cli.policy.clone().unwrap_or_else(|| {
+        PathBuf::from(if cli.open_loop.is_some() {
+            "open_loop"
+        } else {
+            "zero_policy"
+        })
+    });
+    let policy = if cli.zero_policy || cli.open_loop.is_some() {
         let layout = actor::env::obs_layout(
             deploy::obs::ObsSpace::Full,
             actor::config::ActionSpaceKind::Cpg,
@@ -167,15 +178,50 @@ fn main() -> Result<()> {
             deploy::policy::ActionSpace::Cpg,
             layout.terms().to_vec(),
         );
-        eval::zero_policy(meta, layout.dim())
+        match &cli.open_loop {
+            Some(s) => {
+                let v: Vec<f64> = s
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .with_context(|| format!("--open-loop {s:?}: want mu,omega,psi"))?;
+                let [mu, omega, psi] = v[..] else {
+                    anyhow::bail!("--open-loop {s:?}: want three numbers mu,omega,psi");
+                };
+                let sp = deploy::cpg::CpgSetpoints {
+                    mu: [mu; 4],
+                    omega_hz: [omega; 4],
+                    psi_hz: [psi; 4],
+                };
+                let map = deploy::action::CpgActionMap::PAPER;
+                anyhow::ensure!(
+                    (map.mu[0]..=map.mu[1]).contains(&mu)
+                        && (map.omega_hz[0]..=map.omega_hz[1]).contains(&omega)
+                        && (map.psi_hz[0]..=map.psi_hz[1]).contains(&psi),
+                    "--open-loop {s:?}: outside the action ranges μ {:?}, ω {:?}, ψ {:?}",
+                    map.mu,
+                    map.omega_hz,
+                    map.psi_hz
+                );
+                eval::constant_policy(meta, layout.dim(), map.unmap(&sp))
+            }
+            None => eval::zero_policy(meta, layout.dim()),
+        }
     } else {
         deploy::policy::PolicyFile::load(&policy_path)
             .with_context(|| format!("loading {}", policy_path.display()))?
     };
-    let base = match &cli.config {
+    let mut base = match &cli.config {
         Some(p) => TrainConfig::from_file(p)?.env,
         None => actor::config::EnvConfig::default(),
     };
+    if let Some(phi) = cli.phi {
+        anyhow::ensure!(
+            phi.abs() <= std::f64::consts::PI,
+            "--phi {phi}: must be within [-π, π]"
+        );
+        base.cpg.init_phi = [phi, phi];
+    }
     let commands = match &cli.commands {
         Some(s) => parse_commands(s)?,
         None => vec![[cli.vx, cli.vy, cli.wz]],

@@ -1,0 +1,83 @@
+//! The command curriculum end to end in-process: `rollout::collect` tells the environments
+//! the acting policy version, so commands drawn during a collection come from the
+//! curriculum's ranges at that version; an evaluation ignores the curriculum.
+
+use actor::config::{CommandConfig, CommandCurriculum, EnvConfig};
+use actor::rollout::{collect, Chunk, GaussianPolicy};
+use actor::vec_env::VecEnv;
+use deploy::policy::{ActionSpace, PolicyMeta};
+use learner::eval::{self, EvalSpec};
+
+fn config() -> EnvConfig {
+    let cfg = EnvConfig {
+        command: CommandConfig {
+            // a new command every 5 policy steps
+            resample_s: 0.05,
+            curriculum: Some(CommandCurriculum {
+                vx: [0.5, 0.5],
+                vy: [0.0, 0.0],
+                yaw_rate: [0.0, 0.0],
+                iterations: 10,
+            }),
+            ..CommandConfig::OMNI
+        },
+        ..EnvConfig::default()
+    };
+    cfg.validate().unwrap();
+    cfg
+}
+
+fn commands(venv: &VecEnv) -> Vec<[f64; 3]> {
+    venv.batches()
+        .iter()
+        .flat_map(|b| b.envs.iter().map(|e| e.command))
+        .collect()
+}
+
+#[test]
+fn collect_draws_commands_at_the_policy_versions_ranges() {
+    let cfg = config();
+    let layout = actor::env::obs_layout(cfg.obs, cfg.action_space);
+    let policy = eval::zero_policy(
+        PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec()),
+        layout.dim(),
+    );
+    let mut venv = VecEnv::from_config(cfg, 16, 1, 3).unwrap();
+    let std = [0.0f32; 12];
+    let mut samplers = GaussianPolicy::per_thread(&policy, std, 1, 1).unwrap();
+    let mut chunk = Chunk::default();
+
+    collect(&mut venv, &mut samplers, 6, 0, &std, &mut chunk);
+    for c in commands(&venv) {
+        assert_eq!(c, [0.5, 0.0, 0.0], "version 0 draws the start ranges");
+    }
+    collect(&mut venv, &mut samplers, 6, 5, &std, &mut chunk);
+    let mid = commands(&venv);
+    assert!(mid
+        .iter()
+        .all(|c| c[1].abs() <= 0.5 && c[2].abs() <= 0.5 && c[0] >= -0.25));
+    assert!(mid.iter().any(|c| c[1].abs() > 0.1), "{mid:?}");
+    collect(&mut venv, &mut samplers, 6, 10, &std, &mut chunk);
+    let full = commands(&venv);
+    assert!(
+        full.iter().any(|c| c[1].abs() > 0.5 || c[2].abs() > 0.5),
+        "{full:?}"
+    );
+}
+
+#[test]
+fn an_evaluation_ignores_the_curriculum() {
+    let cfg = config();
+    let layout = actor::env::obs_layout(cfg.obs, cfg.action_space);
+    let policy = eval::zero_policy(
+        PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec()),
+        layout.dim(),
+    );
+    let spec = EvalSpec {
+        command: [0.0, 0.5, 0.0],
+        ..EvalSpec::default()
+    };
+    let e = eval::env_config_for(&policy, &cfg, &spec).unwrap();
+    assert_eq!(e.command.curriculum, None);
+    assert_eq!(e.command.ranges_at(0), [[0.0; 2], [0.5; 2], [0.0; 2]]);
+}
