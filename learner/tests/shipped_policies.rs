@@ -120,19 +120,36 @@ fn forward_full_rand_follows_h_and_g_c_and_carries_load() {
     assert!(l.vx > 0.2, "9 kg: vx {}", l.vx);
 }
 
-/// Result 4 at a lower body height (the user's h): 15 kg added — 125 % of the robot —
-/// carried forward without a fall (measured 0.274 m/s over 10 seeds; 0.035 at h 0.30).
-#[test]
-fn forward_full_rand_carries_15_kg_at_h_0_22() {
-    let p = shipped("forward_full_rand.safetensors");
-    let r = run(
-        &p,
+/// A shipped policy with 15 kg on the trunk at body height 0.22 m (10 seeds × 20 s).
+fn fifteen_kg_at_h_0_22(name: &str) -> EvalResult {
+    run(
+        &shipped(name),
         EvalSpec {
             load_kg: 15.0,
             h: Some(0.22),
             ..EvalSpec::default()
         },
-    );
+    )
+}
+
+/// Result 4 at a lower body height (the user's h): 15 kg added — 125 % of the robot —
+/// carried forward without a fall (measured 0.274 m/s over 10 seeds; 0.035 at h 0.30).
+#[test]
+fn forward_full_rand_carries_15_kg_at_h_0_22() {
+    let r = fifteen_kg_at_h_0_22("forward_full_rand.safetensors");
     assert_eq!(r.falls, 0, "15 kg at h 0.22: {r:#?}");
     assert!(r.vx > 0.2, "15 kg at h 0.22: vx {}", r.vx);
+}
+
+/// Result 4 for policies trained without any randomization (the paper's case): at h 0.22
+/// the medium- and minimal-observation policies carry 15 kg forward without a fall
+/// (measured 0.233 and 0.244 m/s over 10 seeds; the minimal one still walks at 30 kg),
+/// where forward_full creeps (0.023 m/s, docs/results.md).
+#[test]
+fn policies_without_joint_state_carry_15_kg_at_h_0_22() {
+    for name in ["forward_medium.safetensors", "forward_minimal.safetensors"] {
+        let r = fifteen_kg_at_h_0_22(name);
+        assert_eq!(r.falls, 0, "{name}, 15 kg at h 0.22: {r:#?}");
+        assert!(r.vx > 0.15, "{name}, 15 kg at h 0.22: vx {}", r.vx);
+    }
 }
