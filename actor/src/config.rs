@@ -83,24 +83,6 @@ pub struct CommandCurriculum {
 }
 
 impl CommandConfig {
-    /// The (vx*, vy*, ωz*) ranges at policy version `version`.
-    pub fn ranges_at(&self, version: u64) -> [Range; 3] {
-        let full = [self.vx, self.vy, self.yaw_rate];
-        let Some(c) = self.curriculum else {
-            return full;
-        };
-        let t = (version as f64 / c.iterations.max(1) as f64).min(1.0);
-        let start = [c.vx, c.vy, c.yaw_rate];
-        std::array::from_fn(|k| {
-            [
-                start[k][0] + t * (full[k][0] - start[k][0]),
-                start[k][1] + t * (full[k][1] - start[k][1]),
-            ]
-        })
-    }
-}
-
-impl CommandConfig {
     /// The paper's forward task: vx* ∈ [0.2, 1].
     pub const FORWARD: Self = Self {
         vx: [0.2, 1.0],
@@ -125,6 +107,22 @@ impl CommandConfig {
         resample_s: 5.0,
         curriculum: None,
     };
+
+    /// The (vx*, vy*, ωz*) ranges at policy version `version`.
+    pub fn ranges_at(&self, version: u64) -> [Range; 3] {
+        let full = [self.vx, self.vy, self.yaw_rate];
+        let Some(c) = self.curriculum else {
+            return full;
+        };
+        let t = (version as f64 / c.iterations.max(1) as f64).min(1.0);
+        let start = [c.vx, c.vy, c.yaw_rate];
+        std::array::from_fn(|k| {
+            [
+                start[k][0] + t * (full[k][0] - start[k][0]),
+                start[k][1] + t * (full[k][1] - start[k][1]),
+            ]
+        })
+    }
 }
 
 impl Default for CommandConfig {

@@ -27,6 +27,15 @@ fn config() -> EnvConfig {
     cfg
 }
 
+/// The zero-output network for `cfg`'s observation layout.
+fn zero_policy(cfg: &EnvConfig) -> deploy::policy::PolicyFile {
+    let layout = actor::env::obs_layout(cfg.obs, cfg.action_space);
+    eval::zero_policy(
+        PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec()),
+        layout.dim(),
+    )
+}
+
 fn commands(venv: &VecEnv) -> Vec<[f64; 3]> {
     venv.batches()
         .iter()
@@ -37,11 +46,7 @@ fn commands(venv: &VecEnv) -> Vec<[f64; 3]> {
 #[test]
 fn collect_draws_commands_at_the_policy_versions_ranges() {
     let cfg = config();
-    let layout = actor::env::obs_layout(cfg.obs, cfg.action_space);
-    let policy = eval::zero_policy(
-        PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec()),
-        layout.dim(),
-    );
+    let policy = zero_policy(&cfg);
     let mut venv = VecEnv::from_config(cfg, 16, 1, 3).unwrap();
     let std = [0.0f32; 12];
     let mut samplers = GaussianPolicy::per_thread(&policy, std, 1, 1).unwrap();
@@ -68,11 +73,7 @@ fn collect_draws_commands_at_the_policy_versions_ranges() {
 #[test]
 fn an_evaluation_ignores_the_curriculum() {
     let cfg = config();
-    let layout = actor::env::obs_layout(cfg.obs, cfg.action_space);
-    let policy = eval::zero_policy(
-        PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec()),
-        layout.dim(),
-    );
+    let policy = zero_policy(&cfg);
     let spec = EvalSpec {
         command: [0.0, 0.5, 0.0],
         ..EvalSpec::default()

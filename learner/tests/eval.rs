@@ -9,9 +9,14 @@ use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
 use learner::eval::{self, Change, EvalSpec, Param};
 
 fn zero(obs: ObsSpace) -> PolicyFile {
+    constant(obs, [0.0; 12])
+}
+
+/// A CPG-RL network for `obs` that outputs `u` whatever it observes.
+fn constant(obs: ObsSpace, u: [f32; 12]) -> PolicyFile {
     let layout = obs_layout(obs, ActionSpaceKind::Cpg);
     let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
-    eval::zero_policy(meta, layout.dim())
+    eval::constant_policy(meta, layout.dim(), u)
 }
 
 fn spec(seeds: usize, duration_s: f64) -> EvalSpec {
@@ -227,15 +232,13 @@ fn mcap_and_plots_are_written() {
 /// lateral-safe μ 1.3 (at μ 1.5 the sideways trot rolls over: docs/results.md, 2d).
 #[test]
 fn open_loop_gait_walks_in_its_phi_direction() {
-    let layout = obs_layout(ObsSpace::Full, ActionSpaceKind::Cpg);
-    let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
     let sp = deploy::cpg::CpgSetpoints {
         mu: [1.3; 4],
         omega_hz: [2.25; 4],
         psi_hz: [0.0; 4],
     };
     let u = deploy::action::CpgActionMap::PAPER.unmap(&sp);
-    let policy = eval::constant_policy(meta, layout.dim(), u);
+    let policy = constant(ObsSpace::Full, u);
     let run = |phi: f64| {
         let mut cfg = EnvConfig::default();
         cfg.cpg.init_phi = [phi, phi];

@@ -216,10 +216,7 @@ fn main() -> Result<()> {
         None => actor::config::EnvConfig::default(),
     };
     if let Some(phi) = cli.phi {
-        anyhow::ensure!(
-            phi.abs() <= std::f64::consts::PI,
-            "--phi {phi}: must be within [-π, π]"
-        );
+        // checked with the rest of the environment config (`cpg.init_phi` ⊂ [−π, π])
         base.cpg.init_phi = [phi, phi];
     }
     let commands = match &cli.commands {
