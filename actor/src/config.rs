@@ -168,6 +168,35 @@ pub struct CpgConfig {
     /// omnidirectional task, so the critic sees V over φ and the policy has to steer φ;
     /// [0, 0] (the default) draws nothing.
     pub init_phi_common: Range,
+    /// A slow random drift added to every leg's ψ (training only, none by default).
+    pub psi_drift: Option<PsiDrift>,
+}
+
+/// An Ornstein–Uhlenbeck disturbance on the orientation frequency ψ, one per robot and
+/// common to its four legs: `d ← d·e^(−Δt/τ) + σ·√(1 − e^(−2Δt/τ))·N(0, 1)` per policy
+/// step, started from its stationary law N(0, σ²) at every reset, and added to each
+/// leg's ψ setpoint after the action mapping. It turns the robot's stepping direction φ
+/// slowly and unpredictably, like a push turns its velocity: the policy has to hold φ
+/// with feedback, and the critic sees states with φ away from straight ahead — which a
+/// policy's own white ψ noise (it integrates to ≈ 0.005 rad per step) never shows it.
+/// For the omnidirectional task (`docs/results.md`, section 2d). An environment-side
+/// disturbance, not exploration noise, so PPO's likelihood ratios stay exact.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PsiDrift {
+    /// Stationary standard deviation σ of the disturbance (Hz).
+    pub sigma_hz: f64,
+    /// Correlation time τ (s).
+    pub tau_s: f64,
+}
+
+impl PsiDrift {
+    /// The per-step decay e^(−Δt/τ) and innovation scale σ·√(1 − e^(−2Δt/τ)) for a
+    /// policy period `dt`.
+    pub fn coefficients(&self, dt: f64) -> (f64, f64) {
+        let decay = (-dt / self.tau_s).exp();
+        (decay, self.sigma_hz * (1.0 - decay * decay).sqrt())
+    }
 }
 
 impl Default for CpgConfig {
@@ -183,6 +212,7 @@ impl Default for CpgConfig {
             init_phase: InitPhase::Trot,
             init_phi: [-std::f64::consts::PI / 12.0, std::f64::consts::PI / 12.0],
             init_phi_common: [0.0, 0.0],
+            psi_drift: None,
         }
     }
 }
@@ -395,6 +425,18 @@ impl EnvConfig {
             -std::f64::consts::PI,
             std::f64::consts::PI,
         )?;
+        if let Some(d) = self.cpg.psi_drift {
+            check(
+                "cpg.psi_drift.sigma_hz",
+                d.sigma_hz.is_finite() && (0.0..=1.5).contains(&d.sigma_hz),
+                "must be in [0, 1.5] Hz (ψ's own range)",
+            )?;
+            check(
+                "cpg.psi_drift.tau_s",
+                d.tau_s.is_finite() && d.tau_s > 0.0 && d.tau_s <= 1000.0,
+                "must be in (0, 1000] s",
+            )?;
+        }
         check(
             "cpg.a",
             self.cpg.a.is_finite() && self.cpg.a > 0.0,

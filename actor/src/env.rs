@@ -26,6 +26,7 @@ use deploy::state::RobotState;
 use deploy::{NUM_JOINTS, NUM_LEGS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
 
@@ -141,6 +142,8 @@ pub struct EnvState {
     last_torque: [f64; NUM_JOINTS],
     /// Policy steps until the next push.
     push_countdown: u64,
+    /// The ψ disturbance now (Hz; `cpg.psi_drift`, 0 without it).
+    pub psi_drift: f64,
 }
 
 /// Output buffers of one step for a range of environments (flat, row-major).
@@ -292,6 +295,7 @@ impl EnvBatch {
                 air_time: [0.0; NUM_LEGS],
                 last_torque: [0.0; NUM_JOINTS],
                 push_countdown: 0,
+                psi_drift: 0.0,
             })
             .collect();
         let layout = obs_layout(cfg.obs, cfg.action_space);
@@ -431,6 +435,14 @@ impl EnvBatch {
         let phi_common = uniform(&mut e.rng, cfg.cpg.init_phi_common);
         let phi: [f64; NUM_LEGS] =
             std::array::from_fn(|_| phi_common + uniform(&mut e.rng, cfg.cpg.init_phi));
+        // Drawn only when configured, so configs without it keep their random streams.
+        e.psi_drift = match cfg.cpg.psi_drift {
+            Some(d) if d.sigma_hz > 0.0 => {
+                let z: f64 = StandardNormal.sample(&mut e.rng);
+                d.sigma_hz * z
+            }
+            _ => 0.0,
+        };
         if let Some(cpg) = e.ctrl.cpg_mut() {
             cpg.set_setpoints(deploy::cpg::CpgSetpoints::STAND);
             cpg.reset(r, theta, phi);
@@ -506,6 +518,21 @@ impl EnvBatch {
                 .try_into()
                 .expect("12 actions");
             e.ctrl.apply_action(a);
+        }
+        if let Some(d) = self.cfg.cpg.psi_drift.filter(|d| d.sigma_hz > 0.0) {
+            let (decay, innovation) = d.coefficients(self.cfg.policy_dt());
+            for e in &mut self.envs {
+                let drift = e.psi_drift;
+                if let Some(cpg) = e.ctrl.cpg_mut() {
+                    let mut sp = cpg.setpoints;
+                    for psi in &mut sp.psi_hz {
+                        *psi += drift;
+                    }
+                    cpg.set_setpoints(sp);
+                }
+                let z: f64 = StandardNormal.sample(&mut e.rng);
+                e.psi_drift = decay * drift + innovation * z;
+            }
         }
         // Pushes: a horizontal velocity change in a random direction.
         if self.push_steps > 0 {

@@ -408,3 +408,95 @@ fn command_curriculum_is_validated() {
     let e = cfg.validate().unwrap_err().to_string();
     assert!(e.contains("command.curriculum.vy"), "{e}");
 }
+
+/// The ψ drift's discretization keeps its stationary law: decay²σ² + innovation² = σ²,
+/// with decay e^(−Δt/τ) (closed form).
+#[test]
+fn psi_drift_coefficients_keep_the_stationary_variance() {
+    let d = actor::config::PsiDrift {
+        sigma_hz: 0.2,
+        tau_s: 0.5,
+    };
+    let (decay, innovation) = d.coefficients(0.01);
+    assert!((decay - (-0.02f64).exp()).abs() < 1e-15);
+    let var = decay * decay * 0.04 + innovation * innovation;
+    assert!((var - 0.04).abs() < 1e-15, "{var}");
+}
+
+/// `cpg.psi_drift` adds one disturbance per robot to all four legs' ψ: each leg's φ̇ is
+/// 2π·(ψ of the action + the drift), the drift is spread as N(0, σ²) over robots, follows
+/// the same seed bit for bit, and without the option nothing changes.
+#[test]
+fn psi_drift_turns_every_leg_of_a_robot_by_the_same_rate() {
+    use std::f64::consts::TAU;
+    let n = 96;
+    let mut cfg = EnvConfig::default();
+    cfg.cpg.psi_drift = Some(actor::config::PsiDrift {
+        sigma_hz: 0.2,
+        tau_s: 1.0,
+    });
+    let run = |cfg: EnvConfig| {
+        let mut b = EnvBatch::new(Arc::new(cfg), model(), n, 0, 5);
+        let mut bf = bufs(n, b.obs_dim());
+        let a = vec![0.0f32; 12 * n];
+        let mut eps = Vec::new();
+        let mut rows = Vec::new();
+        for _ in 0..3 {
+            let used: Vec<f64> = b.envs.iter().map(|e| e.psi_drift).collect();
+            step!(b, &a, bf, &mut eps);
+            assert!(eps.is_empty(), "no episode ends in 30 ms");
+            for (e, d) in b.envs.iter().zip(&used) {
+                let psi0 = CpgActionMap::PAPER.map(&[0.0; 12]).0.psi_hz;
+                let phi_dot = e.ctrl.cpg_state().phi_dot;
+                for leg in 0..4 {
+                    let want = TAU * (psi0[leg] + d);
+                    assert!(
+                        (phi_dot[leg] - want).abs() < 1e-12,
+                        "leg {leg}: φ̇ {} vs 2π(ψ + drift) {want}",
+                        phi_dot[leg]
+                    );
+                }
+            }
+            rows.push(used);
+        }
+        rows
+    };
+    let a = run(cfg.clone());
+    assert_eq!(a, run(cfg.clone()), "same seed, same drift");
+    let first = &a[0];
+    let sd = (first.iter().map(|d| d * d).sum::<f64>() / n as f64).sqrt();
+    assert!((0.15..0.25).contains(&sd), "drift spread {sd} Hz for σ 0.2");
+    // Successive steps are nearly the same (τ = 1 s ≫ 10 ms), not redrawn.
+    let change = a[0]
+        .iter()
+        .zip(&a[1])
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(change < 0.1, "largest step-to-step change {change} Hz");
+    cfg.cpg.psi_drift = None;
+    assert!(run(cfg).iter().flatten().all(|d| *d == 0.0));
+}
+
+#[test]
+fn psi_drift_is_validated() {
+    for (toml, key) in [
+        (
+            "[cpg.psi_drift]\nsigma_hz = -0.1\ntau_s = 1.0\n",
+            "cpg.psi_drift.sigma_hz",
+        ),
+        (
+            "[cpg.psi_drift]\nsigma_hz = 0.1\ntau_s = 0.0\n",
+            "cpg.psi_drift.tau_s",
+        ),
+        ("[cpg.psi_drift]\nsigma_hz = 0.1\n", "tau_s"),
+        (
+            "[cpg.psi_drift]\nsigma_hz = 0.1\ntau_s = 1.0\nper_leg = true\n",
+            "per_leg",
+        ),
+    ] {
+        let e = EnvConfig::from_toml_str(toml).unwrap_err().to_string();
+        assert!(e.contains(key), "{toml}: {e}");
+    }
+    let ok = EnvConfig::from_toml_str("[cpg.psi_drift]\nsigma_hz = 0.1\ntau_s = 1.0\n").unwrap();
+    assert_eq!(ok.cpg.psi_drift.unwrap().tau_s, 1.0);
+}

@@ -265,6 +265,8 @@ pub fn env_config_for(
     cfg.critic_obs = None;
     // Nor a training aid's random start direction: robots start stepping straight ahead.
     cfg.cpg.init_phi_common = [0.0, 0.0];
+    // Nor the training disturbance on ψ.
+    cfg.cpg.psi_drift = None;
     cfg.action_space = action;
     cfg.command.vx = [spec.command[0]; 2];
     cfg.command.vy = [spec.command[1]; 2];

@@ -1,6 +1,7 @@
 //! The command curriculum end to end in-process: `rollout::collect` tells the environments
 //! the acting policy version, so commands drawn during a collection come from the
-//! curriculum's ranges at that version; an evaluation ignores the curriculum.
+//! curriculum's ranges at that version; an evaluation ignores the curriculum (and the
+//! training ψ drift).
 
 use actor::config::{CommandConfig, CommandCurriculum, EnvConfig};
 use actor::rollout::{collect, Chunk, GaussianPolicy};
@@ -71,8 +72,12 @@ fn collect_draws_commands_at_the_policy_versions_ranges() {
 }
 
 #[test]
-fn an_evaluation_ignores_the_curriculum() {
-    let cfg = config();
+fn an_evaluation_ignores_the_curriculum_and_the_psi_drift() {
+    let mut cfg = config();
+    cfg.cpg.psi_drift = Some(actor::config::PsiDrift {
+        sigma_hz: 0.1,
+        tau_s: 1.0,
+    });
     let policy = zero_policy(&cfg);
     let spec = EvalSpec {
         command: [0.0, 0.5, 0.0],
@@ -80,5 +85,6 @@ fn an_evaluation_ignores_the_curriculum() {
     };
     let e = eval::env_config_for(&policy, &cfg, &spec).unwrap();
     assert_eq!(e.command.curriculum, None);
+    assert_eq!(e.cpg.psi_drift, None, "a training disturbance");
     assert_eq!(e.command.ranges_at(0), [[0.0; 2], [0.5; 2], [0.0; 2]]);
 }

@@ -39,14 +39,14 @@ fn forward_full_reaches_the_paper_target() {
 }
 
 /// Result 2, obs_medium (no joint state, no last action), 20 minutes and then run med2's
-/// 48 (6.56 M env steps): it walks without a fall at 0.486 m/s, the paper 0.491
+/// 86 (7.91 M env steps): it walks without a fall at 0.490 m/s, the paper 0.491
 /// (`docs/results.md`, section 2b).
 #[test]
 fn forward_medium_walks_without_falling() {
     let p = shipped("forward_medium.safetensors");
     let r = run(&p, EvalSpec::default());
     assert_eq!(r.falls, 0, "{r:#?}");
-    assert!(r.vx >= 0.46 && r.vx <= 0.6, "vx {}", r.vx);
+    assert!(r.vx >= 0.48 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
 }
 
@@ -74,7 +74,7 @@ fn jointpd_special_walks_without_falling() {
     assert_eq!(p.meta.action_space, deploy::policy::ActionSpace::JointPd);
     let r = run(&p, EvalSpec::default());
     assert_eq!(r.falls, 0, "{r:#?}");
-    assert!(r.vx >= 0.46 && r.vx <= 0.6, "vx {}", r.vx);
+    assert!(r.vx >= 0.48 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
 }
 
@@ -144,7 +144,7 @@ fn forward_full_rand_carries_15_kg_at_h_0_22() {
 
 /// Result 4 for policies trained without any randomization (the paper's case): at h 0.22
 /// the medium- and minimal-observation policies carry 15 kg forward without a fall
-/// (measured 0.160 and 0.244 m/s over 10 seeds; the minimal one still walks at 30 kg),
+/// (measured 0.175 and 0.244 m/s over 10 seeds; the minimal one still walks at 30 kg),
 /// where forward_full creeps (0.023 m/s, docs/results.md).
 #[test]
 fn policies_without_joint_state_carry_15_kg_at_h_0_22() {

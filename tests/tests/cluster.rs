@@ -458,19 +458,26 @@ fn hostile_trajectories_are_rejected_and_counted() {
         (good.clone(), 5),
     ];
     let n_rej = rejects.len() as u64;
+    // Blocking, as the actors publish trajectories: zenoh's default for a put (drop when
+    // the queue is not free within a millisecond) loses a message on a loaded machine, and
+    // this test counts every one.
+    let put = |key: String, bytes: Vec<u8>| {
+        session
+            .put(key, bytes)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .unwrap();
+    };
     for (bytes, id) in &rejects {
-        session.put(keys.traj(*id), bytes.clone()).wait().unwrap();
+        put(keys.traj(*id), bytes.clone());
     }
     // Unknown incarnation (never declared liveliness): discarded, not consumed — even when
     // well-formed, and before its shape is looked at.
     let fresh = ob.encode_to_vec(version(&s), &valid).unwrap();
-    session.put(keys.traj(0), fresh).wait().unwrap();
-    session.put(keys.traj(0), wrong_shape).wait().unwrap();
+    put(keys.traj(0), fresh);
+    put(keys.traj(0), wrong_shape);
     // A non-canonical key the learner's subscription still matches.
-    session
-        .put(format!("{}/traj/007", keys.prefix()), good.clone())
-        .wait()
-        .unwrap();
+    put(format!("{}/traj/007", keys.prefix()), good.clone());
     let s2 = c.wait(20, "all hostile messages counted", |s| {
         counter(s, "rejected") > rejected0 + n_rej && counter(s, "discarded_dead") >= dead0 + 2
     });
