@@ -199,6 +199,14 @@ impl PsiDrift {
     }
 }
 
+impl CpgConfig {
+    /// The ψ disturbance when it is configured with σ > 0 (`None` means no drift is
+    /// drawn at all, so such configs keep their random streams).
+    pub fn active_psi_drift(&self) -> Option<PsiDrift> {
+        self.psi_drift.filter(|d| d.sigma_hz > 0.0)
+    }
+}
+
 impl Default for CpgConfig {
     fn default() -> Self {
         Self {

@@ -436,12 +436,12 @@ impl EnvBatch {
         let phi: [f64; NUM_LEGS] =
             std::array::from_fn(|_| phi_common + uniform(&mut e.rng, cfg.cpg.init_phi));
         // Drawn only when configured, so configs without it keep their random streams.
-        e.psi_drift = match cfg.cpg.psi_drift {
-            Some(d) if d.sigma_hz > 0.0 => {
+        e.psi_drift = match cfg.cpg.active_psi_drift() {
+            Some(d) => {
                 let z: f64 = StandardNormal.sample(&mut e.rng);
                 d.sigma_hz * z
             }
-            _ => 0.0,
+            None => 0.0,
         };
         if let Some(cpg) = e.ctrl.cpg_mut() {
             cpg.set_setpoints(deploy::cpg::CpgSetpoints::STAND);
@@ -519,7 +519,7 @@ impl EnvBatch {
                 .expect("12 actions");
             e.ctrl.apply_action(a);
         }
-        if let Some(d) = self.cfg.cpg.psi_drift.filter(|d| d.sigma_hz > 0.0) {
+        if let Some(d) = self.cfg.cpg.active_psi_drift() {
             let (decay, innovation) = d.coefficients(self.cfg.policy_dt());
             for e in &mut self.envs {
                 let drift = e.psi_drift;
