@@ -154,3 +154,46 @@ fn policies_without_joint_state_carry_15_kg_at_h_0_22() {
         assert!(r.vx > 0.1, "{name}, 15 kg at h 0.22: vx {}", r.vx);
     }
 }
+
+/// Result 3 (not reached): the omnidirectional policy (run omni10, ψ drift) on the four
+/// Table II commands, 10 seeds × 20 s each. It is checked against where it stands, not
+/// the paper's 0.05: tracking error (mean over robots of |v − v*|₁, a fall counting
+/// 1 + |v*|₁, as `[eval]` selects) well below standing still's, and at most one fall.
+#[test]
+fn omni_full_tracks_table_ii_better_than_standing_still() {
+    let p = shipped("omni_full.safetensors");
+    let table_ii = [
+        [0.5, 0.0, 0.0],
+        [0.0, 0.5, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.0, 0.0, 0.6],
+    ];
+    let mut scores = Vec::new();
+    let mut falls = 0;
+    for command in table_ii {
+        let r = run(
+            &p,
+            EvalSpec {
+                command,
+                ..EvalSpec::default()
+            },
+        );
+        falls += r.falls;
+        scores.push(learner::selection::score(
+            command,
+            &learner::selection::outcomes(&r),
+        ));
+    }
+    let mean = scores.iter().sum::<f64>() / scores.len() as f64;
+    let still = table_ii
+        .iter()
+        .map(|c| c.iter().map(|x: &f64| x.abs()).sum::<f64>())
+        .sum::<f64>()
+        / 4.0;
+    eprintln!("Table II scores {scores:?}, mean {mean:.3} (standing still {still:.3})");
+    assert!(falls <= 1, "{falls} falls in 40 episodes");
+    assert!(
+        mean < 0.35,
+        "Table II score {mean:.3} ≥ 0.35 (measured 0.24)"
+    );
+}
