@@ -197,6 +197,35 @@ pub struct CommandScore {
     pub wz: Option<f64>,
 }
 
+/// Evaluate `policy` on every command with `spec(command)` and score each ([`score`]) —
+/// what `[eval]` does at an evaluation iteration, without the files.
+pub fn score_commands(
+    policy: &PolicyFile,
+    env: &EnvConfig,
+    commands: &[[f64; 3]],
+    spec: impl Fn([f64; 3]) -> EvalSpec,
+) -> Result<Vec<CommandScore>, SelectionError> {
+    commands
+        .iter()
+        .map(|&command| {
+            let (r, _) = eval::evaluate(policy, env, &spec(command))?;
+            Ok(CommandScore {
+                command,
+                score: score(command, &outcomes(&r)),
+                falls: r.falls,
+                vx: finite(r.vx),
+                vy: finite(r.vy),
+                wz: finite(r.wz),
+            })
+        })
+        .collect()
+}
+
+/// The snapshot score: the mean of the commands' scores (NaN for none).
+pub fn mean_score(commands: &[CommandScore]) -> f64 {
+    commands.iter().map(|c| c.score).sum::<f64>() / commands.len() as f64
+}
+
 /// One evaluation of a snapshot (a line of `eval.jsonl`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SnapshotScore {
@@ -354,26 +383,13 @@ impl Selector {
         wall_s: f64,
     ) -> Result<SnapshotScore, SelectionError> {
         let t0 = Instant::now();
-        let mut commands = Vec::with_capacity(self.cfg.commands.len());
-        for &command in &self.cfg.commands {
-            let (r, _) = eval::evaluate(policy, &self.env, &self.cfg.spec(command))?;
-            let robots = outcomes(&r);
-            commands.push(CommandScore {
-                command,
-                score: score(command, &robots),
-                falls: r.falls,
-                vx: finite(r.vx),
-                vy: finite(r.vy),
-                wz: finite(r.wz),
-            });
-        }
-        let n = commands.len() as f64;
+        let commands = score_commands(policy, &self.env, &self.cfg.commands, |c| self.cfg.spec(c))?;
         let row = SnapshotScore {
             iteration,
             policy_version: policy.meta.policy_version,
             env_steps: policy.meta.trained_env_steps,
             wall_s,
-            score: commands.iter().map(|c| c.score).sum::<f64>() / n,
+            score: mean_score(&commands),
             falls: commands.iter().map(|c| c.falls).sum(),
             robots: commands.len() * self.cfg.seeds,
             commands,

@@ -161,6 +161,7 @@ fn policies_without_joint_state_carry_15_kg_at_h_0_22() {
 /// 1 + |v*|₁, as `[eval]` selects) well below standing still's, and at most one fall.
 #[test]
 fn omni_full_tracks_table_ii_better_than_standing_still() {
+    use learner::selection::{mean_score, score, score_commands, Outcome};
     let p = shipped("omni_full.safetensors");
     let table_ii = [
         [0.5, 0.0, 0.0],
@@ -168,29 +169,22 @@ fn omni_full_tracks_table_ii_better_than_standing_still() {
         [0.5, 0.5, 0.0],
         [0.0, 0.0, 0.6],
     ];
-    let mut scores = Vec::new();
-    let mut falls = 0;
-    for command in table_ii {
-        let r = run(
-            &p,
-            EvalSpec {
-                command,
-                ..EvalSpec::default()
-            },
-        );
-        falls += r.falls;
-        scores.push(learner::selection::score(
-            command,
-            &learner::selection::outcomes(&r),
-        ));
+    let commands = score_commands(&p, &EnvConfig::default(), &table_ii, |command| EvalSpec {
+        command,
+        ..EvalSpec::default()
+    })
+    .expect("eval");
+    for c in &commands {
+        eprintln!("{c:?}");
     }
-    let mean = scores.iter().sum::<f64>() / scores.len() as f64;
-    let still = table_ii
-        .iter()
-        .map(|c| c.iter().map(|x: &f64| x.abs()).sum::<f64>())
-        .sum::<f64>()
-        / 4.0;
-    eprintln!("Table II scores {scores:?}, mean {mean:.3} (standing still {still:.3})");
+    let standing = Outcome {
+        fell: false,
+        v: [0.0; 3],
+    };
+    let still = table_ii.iter().map(|&c| score(c, &[standing])).sum::<f64>() / 4.0;
+    let mean = mean_score(&commands);
+    let falls: usize = commands.iter().map(|c| c.falls).sum();
+    eprintln!("Table II score {mean:.3} (standing still {still:.3}), {falls} falls");
     assert!(falls <= 1, "{falls} falls in 40 episodes");
     assert!(
         mean < 0.35,
