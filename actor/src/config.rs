@@ -62,6 +62,13 @@ pub struct CommandConfig {
     /// Widen the ranges over the first policy versions (none: the full ranges from the
     /// start).
     pub curriculum: Option<CommandCurriculum>,
+    /// Probability that vx*, vy*, ωz* (each on its own) is drawn as exactly 0 instead of
+    /// from its range. The uniform box almost never asks for a pure turn or a pure
+    /// sidestep; with 0.5 on each axis an eighth of the commands are each of "only
+    /// vx*", "only vy*", "only ωz*", "vx* and vy*", … (the shape of the paper's
+    /// Table II). legged_gym zeroes small commands for the same reason. [0, 0, 0] (the
+    /// default) draws no extra random number, so existing seeds replay unchanged.
+    pub zero_prob: [f64; 3],
 }
 
 /// A command curriculum on the policy version (Isaac Lab's `modify_command_ranges` on a
@@ -90,6 +97,7 @@ impl CommandConfig {
         yaw_rate: [0.0, 0.0],
         resample_s: 5.0,
         curriculum: None,
+        zero_prob: [0.0; 3],
     };
     /// The paper's omnidirectional task: vx*, vy* ∈ [−1, 1] m/s, ωz* ∈ [−1, 1] rad/s.
     pub const OMNI: Self = Self {
@@ -98,6 +106,7 @@ impl CommandConfig {
         yaw_rate: [-1.0, 1.0],
         resample_s: 5.0,
         curriculum: None,
+        zero_prob: [0.0; 3],
     };
     /// The minimal-observation task: vx* = 0.5 only.
     pub const FIXED_HALF: Self = Self {
@@ -106,6 +115,7 @@ impl CommandConfig {
         yaw_rate: [0.0, 0.0],
         resample_s: 5.0,
         curriculum: None,
+        zero_prob: [0.0; 3],
     };
 
     /// The (vx*, vy*, ωz*) ranges at policy version `version`.
@@ -407,6 +417,17 @@ impl EnvConfig {
         check_range("command.vx", self.command.vx, -3.0, 3.0)?;
         check_range("command.vy", self.command.vy, -3.0, 3.0)?;
         check_range("command.yaw_rate", self.command.yaw_rate, -3.0, 3.0)?;
+        check(
+            "command.zero_prob",
+            self.command
+                .zero_prob
+                .iter()
+                .all(|p| p.is_finite() && (0.0..=1.0).contains(p)),
+            format!(
+                "{:?}: each probability must be in [0, 1]",
+                self.command.zero_prob
+            ),
+        )?;
         if let Some(c) = self.command.curriculum {
             check_range("command.curriculum.vx", c.vx, -3.0, 3.0)?;
             check_range("command.curriculum.vy", c.vy, -3.0, 3.0)?;

@@ -13,7 +13,7 @@
 //! added base mass. Every environment has its own RNG seeded from (seed, global index), so
 //! a seed reproduces a rollout bit for bit for a given batch layout.
 
-use crate::config::{ActionSpaceKind, EnvConfig, InitPhase, Range};
+use crate::config::{ActionSpaceKind, CommandConfig, EnvConfig, InitPhase, Range};
 use crate::reward::{RewardInput, MAX_TERMS};
 use crate::robot::RobotModel;
 use crate::sim::{BasePose, RobotState as SimState, Sim};
@@ -232,6 +232,23 @@ fn uniform(rng: &mut ChaCha8Rng, r: Range) -> f64 {
     }
 }
 
+/// One (vx*, vy*, ωz*) draw: each component from its range at policy version `version`,
+/// or exactly 0 with its `zero_prob` (the Bernoulli is drawn only when that probability
+/// is positive, so a config without `zero_prob` consumes the same random numbers as
+/// before the option existed).
+pub fn draw_command(cfg: &CommandConfig, version: u64, rng: &mut ChaCha8Rng) -> [f64; 3] {
+    let ranges = cfg.ranges_at(version);
+    std::array::from_fn(|k| {
+        let v = uniform(rng, ranges[k]);
+        let p = cfg.zero_prob[k];
+        if p > 0.0 && rng.random_bool(p.min(1.0)) {
+            0.0
+        } else {
+            v
+        }
+    })
+}
+
 fn to_deploy_state(s: &SimState, tau: &[f64; NUM_JOINTS]) -> RobotState {
     RobotState {
         base_quat: s.base_quat,
@@ -379,13 +396,8 @@ impl EnvBatch {
     }
 
     fn sample_command(&mut self, i: usize) {
-        let [vx, vy, yaw_rate] = self.cfg.command.ranges_at(self.policy_version);
         let e = &mut self.envs[i];
-        e.command = [
-            uniform(&mut e.rng, vx),
-            uniform(&mut e.rng, vy),
-            uniform(&mut e.rng, yaw_rate),
-        ];
+        e.command = draw_command(&self.cfg.command, self.policy_version, &mut e.rng);
     }
 
     /// Reset environment `i`: sample the episode parameters, place the robot at the pose

@@ -388,6 +388,53 @@ fn command_curriculum_widens_with_the_policy_version() {
     assert!(full.iter().any(|c| c[1] > 0.6) && full.iter().any(|c| c[2] < -0.6));
 }
 
+/// `command.zero_prob`: each component is exactly 0 with its probability, independently
+/// of the others, and otherwise drawn from its range; a probability of 0 draws no extra
+/// random number (the same commands as a config without the key); values outside
+/// [0, 1] are refused.
+#[test]
+fn command_zero_prob_zeroes_components_independently() {
+    use actor::env::draw_command;
+    use rand_chacha::ChaCha8Rng;
+    let cfg = CommandConfig {
+        zero_prob: [0.5, 0.25, 0.0],
+        ..CommandConfig::OMNI
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let n = 20_000;
+    let draws: Vec<[f64; 3]> = (0..n).map(|_| draw_command(&cfg, 0, &mut rng)).collect();
+    let frac =
+        |f: &dyn Fn(&[f64; 3]) -> bool| draws.iter().filter(|c| f(c)).count() as f64 / n as f64;
+    // binomial σ at n = 20 000 is ≤ 0.0036: 0.02 is > 5σ
+    assert!((frac(&|c| c[0] == 0.0) - 0.5).abs() < 0.02);
+    assert!((frac(&|c| c[1] == 0.0) - 0.25).abs() < 0.02);
+    assert_eq!(frac(&|c| c[2] == 0.0), 0.0);
+    // independent: both zero with 0.5 · 0.25
+    assert!((frac(&|c| c[0] == 0.0 && c[1] == 0.0) - 0.125).abs() < 0.02);
+    // the non-zero draws still cover their range
+    assert!(draws.iter().all(|c| c.iter().all(|v| v.abs() <= 1.0)));
+    assert!(frac(&|c| c[0] > 0.5) > 0.1 && frac(&|c| c[0] < -0.5) > 0.1);
+
+    // zero_prob 0 replays the plain uniform draws
+    let mut a = ChaCha8Rng::seed_from_u64(3);
+    let mut b = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..100 {
+        let c = draw_command(&CommandConfig::OMNI, 0, &mut a);
+        let want: [f64; 3] = std::array::from_fn(|_| b.random_range(-1.0..=1.0));
+        assert_eq!(c, want);
+    }
+
+    for bad in ["1.5", "-0.1", "nan"] {
+        let mut e = EnvConfig {
+            command: CommandConfig::OMNI,
+            ..EnvConfig::default()
+        };
+        e.command.zero_prob[1] = bad.parse().unwrap();
+        let err = e.validate().unwrap_err().to_string();
+        assert!(err.contains("command.zero_prob"), "{bad}: {err}");
+    }
+}
+
 #[test]
 fn command_curriculum_is_validated() {
     let parsed: Result<EnvConfig, _> = toml::from_str(

@@ -271,8 +271,10 @@ pub fn env_config_for(
     cfg.command.vx = [spec.command[0]; 2];
     cfg.command.vy = [spec.command[1]; 2];
     cfg.command.yaw_rate = [spec.command[2]; 2];
-    // The command is fixed: a training curriculum's start ranges do not apply.
+    // The command is fixed: a training curriculum's start ranges and zeroed components
+    // do not apply.
     cfg.command.curriculum = None;
+    cfg.command.zero_prob = [0.0; 3];
     cfg.command.resample_s = spec.duration_s + 10.0;
     cfg.episode_s = spec.duration_s + 10.0;
     cfg.eval_load_kg = spec.load_kg;

@@ -1,7 +1,7 @@
 //! The command curriculum end to end in-process: `rollout::collect` tells the environments
 //! the acting policy version, so commands drawn during a collection come from the
-//! curriculum's ranges at that version; an evaluation ignores the curriculum (and the
-//! training ψ drift).
+//! curriculum's ranges at that version; an evaluation ignores the curriculum and
+//! `command.zero_prob` (and the training ψ drift).
 
 use actor::config::{CommandConfig, CommandCurriculum, EnvConfig};
 use actor::rollout::{collect, Chunk, GaussianPolicy};
@@ -72,8 +72,9 @@ fn collect_draws_commands_at_the_policy_versions_ranges() {
 }
 
 #[test]
-fn an_evaluation_ignores_the_curriculum_and_the_psi_drift() {
+fn an_evaluation_ignores_the_curriculum_zero_prob_and_the_psi_drift() {
     let mut cfg = config();
+    cfg.command.zero_prob = [1.0; 3];
     cfg.cpg.psi_drift = Some(actor::config::PsiDrift {
         sigma_hz: 0.1,
         tau_s: 1.0,
@@ -87,4 +88,11 @@ fn an_evaluation_ignores_the_curriculum_and_the_psi_drift() {
     assert_eq!(e.command.curriculum, None);
     assert_eq!(e.cpg.psi_drift, None, "a training disturbance");
     assert_eq!(e.command.ranges_at(0), [[0.0; 2], [0.5; 2], [0.0; 2]]);
+    // zero_prob 1 in training would turn the asked 0.5 m/s into a standing command
+    assert_eq!(e.command.zero_prob, [0.0; 3]);
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    assert_eq!(
+        actor::env::draw_command(&e.command, 0, &mut rng),
+        [0.0, 0.5, 0.0]
+    );
 }
