@@ -4,7 +4,7 @@
 
 use crate::reward::RewardConfig;
 use crate::sim::SimConfig;
-use deploy::obs::ObsSpace;
+use deploy::obs::{ObsSpace, ObsTerm};
 use deploy::pd::PdGains;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -286,6 +286,10 @@ pub struct EnvConfig {
     /// the policy file keeps `obs`, the robot never builds the extra terms. `None`: the
     /// critic sees what the policy sees (the paper).
     pub critic_obs: Option<ObsSpace>,
+    /// Terms appended to the `obs` preset (policy and critic both see them; the policy
+    /// file lists them, so the robot builds them too), e.g. `["cpg_phi_sin",
+    /// "cpg_phi_cos"]`: φ without the preset's jump at ±π. Empty: the preset alone.
+    pub obs_extra: Vec<ObsTerm>,
     /// Episode length (s).
     pub episode_s: f64,
     /// Commands.
@@ -317,6 +321,7 @@ impl Default for EnvConfig {
             action_space: ActionSpaceKind::Cpg,
             obs: ObsSpace::Full,
             critic_obs: None,
+            obs_extra: Vec::new(),
             episode_s: 20.0,
             command: CommandConfig::FORWARD,
             cpg: CpgConfig::default(),
@@ -329,6 +334,23 @@ impl Default for EnvConfig {
             spawn_clearance: 0.01,
         }
     }
+}
+
+/// Whether a term reads the oscillators (absent from the Joint-PD baseline's layouts).
+pub fn is_cpg_term(t: ObsTerm) -> bool {
+    matches!(
+        t,
+        ObsTerm::CpgR
+            | ObsTerm::CpgRDot
+            | ObsTerm::CpgTheta
+            | ObsTerm::CpgThetaSin
+            | ObsTerm::CpgThetaCos
+            | ObsTerm::CpgThetaDot
+            | ObsTerm::CpgPhi
+            | ObsTerm::CpgPhiDot
+            | ObsTerm::CpgPhiSin
+            | ObsTerm::CpgPhiCos
+    )
 }
 
 fn check_range(key: &'static str, r: Range, lo: f64, hi: f64) -> Result<(), ConfigError> {
@@ -382,12 +404,23 @@ impl EnvConfig {
 
     /// Check every value.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        let preset = crate::env::obs_layout(self.obs, self.action_space);
+        for (i, t) in self.obs_extra.iter().enumerate() {
+            check(
+                "obs_extra",
+                !preset.contains(*t) && !self.obs_extra[..i].contains(t),
+                format!("{t:?} is already in the observation"),
+            )?;
+            check(
+                "obs_extra",
+                self.action_space == ActionSpaceKind::Cpg || !is_cpg_term(*t),
+                format!("{t:?}: the Joint-PD baseline has no oscillators"),
+            )?;
+        }
         if let Some(c) = self.critic_obs {
             check(
                 "critic_obs",
-                crate::env::critic_only_terms(self.obs, c, self.action_space)
-                    .next()
-                    .is_some(),
+                !crate::env::critic_only_terms(self).is_empty(),
                 format!(
                     "{c:?} adds no term to obs = {:?}: leave critic_obs out",
                     self.obs

@@ -21,7 +21,7 @@ use deploy::action::{CpgActionMap, JointPdActionMap, NUM_ACTIONS};
 use deploy::controller::{ActionMapping, Controller, ControllerConfig};
 use deploy::foot::FootParams;
 use deploy::model::{LegGeometry, NOMINAL_JOINT_POS};
-use deploy::obs::{ObsInput, ObsLayout, ObsSpace, ObsTerm, ObsTermSpec};
+use deploy::obs::{ObsInput, ObsLayout, ObsSpace, ObsTermSpec};
 use deploy::state::RobotState;
 use deploy::{NUM_JOINTS, NUM_LEGS};
 use rand::{Rng, SeedableRng};
@@ -36,54 +36,45 @@ pub fn obs_layout(obs: ObsSpace, action: ActionSpaceKind) -> ObsLayout {
     let terms: Vec<ObsTermSpec> = obs
         .terms()
         .into_iter()
-        .filter(|t| {
-            action == ActionSpaceKind::Cpg
-                || !matches!(
-                    t,
-                    ObsTerm::CpgR
-                        | ObsTerm::CpgRDot
-                        | ObsTerm::CpgTheta
-                        | ObsTerm::CpgThetaSin
-                        | ObsTerm::CpgThetaCos
-                        | ObsTerm::CpgThetaDot
-                        | ObsTerm::CpgPhi
-                        | ObsTerm::CpgPhiDot
-                )
-        })
+        .filter(|t| action == ActionSpaceKind::Cpg || !crate::config::is_cpg_term(*t))
         .map(ObsTermSpec::new)
         .collect();
     ObsLayout::new(terms).expect("preset-derived layouts are valid")
 }
 
-/// The terms of the `critic` preset that the `obs` preset lacks, in the critic preset's
-/// order (the privileged part of an asymmetric actor-critic's observation row).
-pub fn critic_only_terms(
-    obs: ObsSpace,
-    critic: ObsSpace,
-    action: ActionSpaceKind,
-) -> impl Iterator<Item = ObsTermSpec> {
-    let policy = obs_layout(obs, action);
-    obs_layout(critic, action)
-        .terms()
-        .to_vec()
-        .into_iter()
-        .filter(move |t| !policy.contains(t.name))
+/// The policy's observation layout for a config: the `obs` preset ([`obs_layout`])
+/// followed by the config's `obs_extra` terms (default scaling). This is what the
+/// policy file records and the robot rebuilds.
+pub fn policy_layout(cfg: &EnvConfig) -> ObsLayout {
+    let mut terms = obs_layout(cfg.obs, cfg.action_space).terms().to_vec();
+    terms.extend(cfg.obs_extra.iter().map(|t| ObsTermSpec::new(*t)));
+    ObsLayout::new(terms).expect("validated configs give valid layouts")
 }
 
-/// The layout of an environment's observation row: the policy's terms ([`obs_layout`])
-/// followed by the critic-only terms of `critic_obs` ([`critic_only_terms`]), if any.
-/// The policy reads the first `obs_layout(obs, action).dim()` values of a row, the
+/// The terms of the `critic_obs` preset that the policy's layout ([`policy_layout`])
+/// lacks, in the critic preset's order (the privileged part of an asymmetric
+/// actor-critic's observation row); none without `critic_obs`.
+pub fn critic_only_terms(cfg: &EnvConfig) -> Vec<ObsTermSpec> {
+    let Some(critic) = cfg.critic_obs else {
+        return Vec::new();
+    };
+    let policy = policy_layout(cfg);
+    obs_layout(critic, cfg.action_space)
+        .terms()
+        .iter()
+        .filter(|t| !policy.contains(t.name))
+        .cloned()
+        .collect()
+}
+
+/// The layout of an environment's observation row: the policy's terms
+/// ([`policy_layout`]) followed by the critic-only terms ([`critic_only_terms`]), if
+/// any. The policy reads the first `policy_layout(cfg).dim()` values of a row, the
 /// critic all of them.
-pub fn row_layout(
-    obs: ObsSpace,
-    critic_obs: Option<ObsSpace>,
-    action: ActionSpaceKind,
-) -> ObsLayout {
-    let mut terms = obs_layout(obs, action).terms().to_vec();
-    if let Some(c) = critic_obs {
-        terms.extend(critic_only_terms(obs, c, action));
-    }
-    ObsLayout::new(terms).expect("preset-derived layouts are valid")
+pub fn row_layout(cfg: &EnvConfig) -> ObsLayout {
+    let mut terms = policy_layout(cfg).terms().to_vec();
+    terms.extend(critic_only_terms(cfg));
+    ObsLayout::new(terms).expect("validated configs give valid layouts")
 }
 
 /// Statistics of one finished episode.
@@ -315,8 +306,8 @@ impl EnvBatch {
                 psi_drift: 0.0,
             })
             .collect();
-        let layout = obs_layout(cfg.obs, cfg.action_space);
-        let row_layout = row_layout(cfg.obs, cfg.critic_obs, cfg.action_space);
+        let layout = policy_layout(&cfg);
+        let row_layout = row_layout(&cfg);
         let pdt = cfg.policy_dt();
         let max_steps = cfg.max_episode_steps();
         let resample_steps = ((cfg.command.resample_s / pdt).round() as u64).max(1);

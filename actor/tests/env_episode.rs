@@ -547,3 +547,48 @@ fn psi_drift_is_validated() {
     let ok = EnvConfig::from_toml_str("[cpg.psi_drift]\nsigma_hz = 0.1\ntau_s = 1.0\n").unwrap();
     assert_eq!(ok.cpg.psi_drift.unwrap().tau_s, 1.0);
 }
+
+/// `obs_extra` appends terms to the preset: the batch's observation grows by their dims
+/// and holds their values (sin φ, cos φ of each leg's CPG φ, against the preset's own
+/// raw φ); a term already present, a repeat, or an oscillator term for the Joint-PD
+/// baseline is refused, and an unknown name does not parse.
+#[test]
+fn obs_extra_appends_phi_sin_cos() {
+    use deploy::obs::ObsTerm;
+    let cfg = EnvConfig::from_toml_str(
+        "obs_extra = [\"cpg_phi_sin\", \"cpg_phi_cos\"]\n[cpg]\ninit_phi = [-3.0, 3.0]\n",
+    )
+    .unwrap();
+    assert_eq!(cfg.obs_extra, vec![ObsTerm::CpgPhiSin, ObsTerm::CpgPhiCos]);
+    let plain = ObsSpace::Full.layout().dim();
+    let n = 8;
+    let b = EnvBatch::new(Arc::new(cfg.clone()), model(), n, 0, 4);
+    assert_eq!(b.obs_dim(), plain + 8);
+    assert_eq!(b.layout(), &actor::env::policy_layout(&cfg));
+    let phis = reset_phis(cfg, n, 4);
+    let mut obs = vec![0.0f32; b.obs_dim()];
+    for (i, phi) in phis.iter().enumerate() {
+        b.observe(i, &mut obs);
+        for leg in 0..4 {
+            assert!((obs[plain + leg] as f64 - phi[leg].sin()).abs() < 1e-5);
+            assert!((obs[plain + 4 + leg] as f64 - phi[leg].cos()).abs() < 1e-5);
+        }
+    }
+    assert!(phis.iter().flatten().any(|p| p.abs() > 2.0), "{phis:?}");
+
+    for (toml, want) in [
+        ("obs_extra = [\"cpg_phi\"]\n", "already in the observation"),
+        (
+            "obs_extra = [\"cpg_phi_sin\", \"cpg_phi_sin\"]\n",
+            "already in the observation",
+        ),
+        (
+            "action_space = \"joint_pd\"\nobs_extra = [\"cpg_phi_cos\"]\n",
+            "no oscillators",
+        ),
+        ("obs_extra = [\"cpg_phase\"]\n", "cpg_phase"),
+    ] {
+        let e = EnvConfig::from_toml_str(toml).unwrap_err().to_string();
+        assert!(e.contains(want), "{toml}: {e}");
+    }
+}

@@ -12,6 +12,9 @@
 //!
 //! θ is given as (sin θ, cos θ) in the presets: the raw phase jumps from 2π to 0 every
 //! cycle, which a network sees as a discontinuity; `cpg_theta` stays available.
+//! φ is raw in the presets (the paper's), wrapped to [−π, π]: it jumps at ±π, exactly
+//! where walking backwards (φ = π) lives. `cpg_phi_sin` / `cpg_phi_cos` are the
+//! continuous alternative, added to a preset by the env's `obs_extra`.
 
 use crate::cpg::CpgState;
 use crate::state::RobotState;
@@ -56,11 +59,15 @@ pub enum ObsTerm {
     CpgPhi,
     /// Orientation rate φ̇ (rad/s).
     CpgPhiDot,
+    /// sin φ (not in the presets; add with the env's `obs_extra`).
+    CpgPhiSin,
+    /// cos φ (not in the presets; add with the env's `obs_extra`).
+    CpgPhiCos,
 }
 
 impl ObsTerm {
     /// Every term, in vocabulary order.
-    pub const ALL: [ObsTerm; 16] = [
+    pub const ALL: [ObsTerm; 18] = [
         ObsTerm::Command,
         ObsTerm::BaseLinVel,
         ObsTerm::BaseAngVel,
@@ -77,6 +84,8 @@ impl ObsTerm {
         ObsTerm::CpgThetaDot,
         ObsTerm::CpgPhi,
         ObsTerm::CpgPhiDot,
+        ObsTerm::CpgPhiSin,
+        ObsTerm::CpgPhiCos,
     ];
 
     /// Dimension of the term.
@@ -409,5 +418,15 @@ fn write_raw(term: ObsTerm, inp: &ObsInput<'_>, dst: &mut [f32]) {
         ObsTerm::CpgThetaDot => put(dst, &c.theta_dot),
         ObsTerm::CpgPhi => put(dst, &c.phi),
         ObsTerm::CpgPhiDot => put(dst, &c.phi_dot),
+        ObsTerm::CpgPhiSin => {
+            for (d, phi) in dst.iter_mut().zip(&c.phi) {
+                *d = phi.sin() as f32;
+            }
+        }
+        ObsTerm::CpgPhiCos => {
+            for (d, phi) in dst.iter_mut().zip(&c.phi) {
+                *d = phi.cos() as f32;
+            }
+        }
     }
 }

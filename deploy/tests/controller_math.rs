@@ -517,6 +517,50 @@ fn observation_values_and_scaling() {
     ));
 }
 
+/// `cpg_phi_sin` / `cpg_phi_cos` are sin φ and cos φ per leg (closed form), and stay
+/// continuous where the raw `cpg_phi` jumps from π to −π.
+#[test]
+fn phi_sin_cos_terms_are_continuous_across_the_wrap() {
+    let robot = RobotState::default();
+    let last = [0.0f32; 12];
+    let layout = ObsLayout::new(vec![
+        ObsTermSpec::new(ObsTerm::CpgPhi),
+        ObsTermSpec::new(ObsTerm::CpgPhiSin),
+        ObsTermSpec::new(ObsTerm::CpgPhiCos),
+    ])
+    .unwrap();
+    assert_eq!(layout.dim(), 12);
+    let build = |phi: [f64; 4]| {
+        let cpg = CpgState {
+            phi,
+            ..CpgState::default()
+        };
+        let inp = ObsInput {
+            robot: &robot,
+            cpg: &cpg,
+            command: [0.0; 3],
+            last_action: &last,
+            nominal_joint_pos: &NOMINAL_JOINT_POS,
+        };
+        let mut out = vec![0.0f32; layout.dim()];
+        layout.build(&inp, &mut out).unwrap();
+        out
+    };
+    let phi = [0.0, PI / 2.0, -PI / 3.0, 2.5];
+    let out = build(phi);
+    for leg in 0..4 {
+        assert!((out[4 + leg] as f64 - phi[leg].sin()).abs() < 1e-6);
+        assert!((out[8 + leg] as f64 - phi[leg].cos()).abs() < 1e-6);
+    }
+    // just either side of ±π: raw φ (scaled by 1/π) jumps by ≈ 2, sin/cos by ≈ 2e-3
+    let a = build([PI - 1e-3; 4]);
+    let b = build([-PI + 1e-3; 4]);
+    assert!((a[0] - b[0]).abs() > 1.99);
+    for j in 4..12 {
+        assert!((a[j] - b[j]).abs() < 3e-3, "{j}: {} vs {}", a[j], b[j]);
+    }
+}
+
 #[test]
 fn observation_layout_validation() {
     let mut t = ObsTermSpec::new(ObsTerm::JointVel);

@@ -18,7 +18,7 @@ use actor::gait::{GaitMetrics, GaitTracker};
 use actor::robot::RobotModel;
 use deploy::action::NUM_ACTIONS;
 use deploy::foot::foot_target;
-use deploy::obs::ObsSpace;
+use deploy::obs::{ObsSpace, ObsTerm, ObsTermSpec};
 use deploy::policy::{ActionSpace, Mlp, PolicyError, PolicyFile};
 use deploy::{NUM_JOINTS, NUM_LEGS};
 use mcap::records::MessageHeader;
@@ -234,20 +234,33 @@ pub struct Recording {
     pub frames: Vec<Frame>,
 }
 
-/// Which of the presets a policy's observation layout is.
-pub fn obs_space_of(policy: &PolicyFile) -> Result<(ObsSpace, ActionSpaceKind), EvalError> {
+/// Which preset a policy's observation layout is, and the terms it appends to it (the
+/// training config's `obs_extra`): the layout must be a preset, with the default
+/// scaling, followed by zero or more further terms with the default scaling.
+pub fn obs_space_of(
+    policy: &PolicyFile,
+) -> Result<(ObsSpace, Vec<ObsTerm>, ActionSpaceKind), EvalError> {
     let action = match policy.meta.action_space {
         ActionSpace::Cpg => ActionSpaceKind::Cpg,
         ActionSpace::JointPd => ActionSpaceKind::JointPd,
     };
     let want = policy.meta.obs_layout().map_err(PolicyError::from)?;
+    // no preset is a prefix of another, so at most one matches
     for o in ObsSpace::ALL {
-        if obs_layout(o, action) == want {
-            return Ok((o, action));
+        let preset = obs_layout(o, action);
+        let n = preset.terms().len();
+        if want.terms().len() < n || want.terms()[..n] != preset.terms()[..] {
+            continue;
+        }
+        let extra = &want.terms()[n..];
+        if extra.iter().all(|t| *t == ObsTermSpec::new(t.name)) {
+            return Ok((o, extra.iter().map(|t| t.name).collect(), action));
         }
     }
     Err(EvalError::Config(
-        "the policy's observation layout is none of full/medium/minimal/minimal_no_contact".into(),
+        "the policy's observation layout is none of full/medium/minimal/minimal_no_contact \
+         (optionally followed by obs_extra terms)"
+            .into(),
     ))
 }
 
@@ -258,9 +271,10 @@ pub fn env_config_for(
     base: &EnvConfig,
     spec: &EvalSpec,
 ) -> Result<EnvConfig, EvalError> {
-    let (obs, action) = obs_space_of(policy)?;
+    let (obs, obs_extra, action) = obs_space_of(policy)?;
     let mut cfg = base.clone();
     cfg.obs = obs;
+    cfg.obs_extra = obs_extra;
     // A training config's critic-only terms: an evaluation has no critic.
     cfg.critic_obs = None;
     // Nor a training aid's random start direction: robots start stepping straight ahead.
@@ -896,5 +910,25 @@ mod tests {
             let p = zero_policy(meta, layout.dim());
             assert_eq!(obs_space_of(&p).expect("known").0, o);
         }
+        // a preset followed by obs_extra terms: both recovered
+        let mut terms = obs_layout(ObsSpace::Full, ActionSpaceKind::Cpg)
+            .terms()
+            .to_vec();
+        terms.push(ObsTermSpec::new(ObsTerm::CpgPhiSin));
+        terms.push(ObsTermSpec::new(ObsTerm::CpgPhiCos));
+        let dim = terms.iter().map(|t| t.dim).sum();
+        let p = zero_policy(
+            deploy::policy::PolicyMeta::a1(ActionSpace::Cpg, terms.clone()),
+            dim,
+        );
+        let (o, extra, _) = obs_space_of(&p).expect("full + extras");
+        assert_eq!(o, ObsSpace::Full);
+        assert_eq!(extra, vec![ObsTerm::CpgPhiSin, ObsTerm::CpgPhiCos]);
+        let e = env_config_for(&p, &EnvConfig::default(), &EvalSpec::default()).unwrap();
+        assert_eq!(actor::env::policy_layout(&e).terms(), &terms[..]);
+        // a preset's term in the wrong place is none of the layouts
+        terms.swap(0, 1);
+        let p = zero_policy(deploy::policy::PolicyMeta::a1(ActionSpace::Cpg, terms), dim);
+        assert!(obs_space_of(&p).is_err());
     }
 }

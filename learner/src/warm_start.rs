@@ -17,12 +17,15 @@
 //!   its statistics start at mean 0, variance 1, otherwise a new command of 0.5 would
 //!   enter as 0.5 / eps = 50.
 //!
-//! With an asymmetric critic the run's observation rows are wider than the file's input:
-//! the extra (critic-only) values start at mean 0, variance 1 like a new input.
+//! The run may append observation terms the file never saw (the env's `obs_extra`, e.g.
+//! sin φ and cos φ added to a trained preset policy): their first-layer columns start at
+//! zero, so the function is unchanged, and their statistics at mean 0, variance 1. With
+//! an asymmetric critic the rows are wider still: the critic-only values start the same.
 //!
 //! What must match (refused otherwise, nothing is changed): action space, the
-//! observation layout (names, dims, scales, offsets), the actor's layer sizes, and
-//! observation normalization being on when the file's statistics are not the identity.
+//! observation layout (names, dims, scales, offsets) up to the appended terms, the
+//! actor's layer sizes, and observation normalization being on when the file's
+//! statistics are not the identity.
 
 use crate::normalizer::Normalizer;
 use crate::ppo::Ppo;
@@ -48,7 +51,8 @@ pub enum WarmStartError {
 /// What a warm start did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WarmStart {
-    /// Observation indices that were constant in the file's task (columns zeroed).
+    /// Observation indices that were constant in the file's task (columns zeroed) or
+    /// that the run appends (zero columns).
     pub new_inputs: Vec<usize>,
     /// The file's policy version.
     pub from_version: u64,
@@ -75,7 +79,10 @@ pub fn warm_start(
             policy.meta.action_space, expect.action_space
         ));
     }
-    if policy.meta.observation != expect.observation {
+    // The file's layout must be this run's, or its first terms (the run appends
+    // `obs_extra` terms the file never saw).
+    let k = policy.meta.observation.len();
+    if expect.observation.len() < k || policy.meta.observation[..] != expect.observation[..k] {
         let names = |m: &PolicyMeta| {
             m.observation
                 .iter()
@@ -84,14 +91,17 @@ pub fn warm_start(
                 .join(",")
         };
         return bad(format!(
-            "observation layouts differ: file [{}], run [{}] (or their scales/offsets)",
+            "observation layouts differ: file [{}], run [{}] (or their scales/offsets; the \
+             run may only append terms)",
             names(&policy.meta),
             names(expect)
         ));
     }
+    let appended: usize = expect.observation[k..].iter().map(|t| t.dim).sum();
     let dims = policy
         .layer_dims()
         .map_err(|e| WarmStartError::Mismatch(e.to_string()))?;
+    let file_in = dims.first().map_or(0, |d| d.0);
     let ours: Vec<(usize, usize)> = ppo
         .model
         .actor
@@ -102,15 +112,21 @@ pub fn warm_start(
             Ok((i, o))
         })
         .collect::<Result<_, candle_core::Error>>()?;
-    if dims != ours {
+    // compare with the appended inputs taken off the run's first layer
+    let mut ours_as_file = ours.clone();
+    if let Some(first) = ours_as_file.first_mut() {
+        first.0 = first.0.saturating_sub(appended);
+    }
+    if dims != ours_as_file {
         return bad(format!(
-            "actor layers (in, out) differ: file {dims:?}, run {ours:?}"
+            "actor layers (in, out) differ: file {dims:?}, run {ours:?} ({appended} appended \
+             inputs)"
         ));
     }
     let eps = ppo.cfg.normalizer_eps;
     let identity =
         policy.obs_mean.iter().all(|m| *m == 0.0) && policy.obs_std.iter().all(|s| *s == 1.0);
-    let new_inputs: Vec<usize> = match &ppo.normalizer {
+    let mut new_inputs: Vec<usize> = match &ppo.normalizer {
         Some(_) => (0..policy.obs_std.len())
             .filter(|&j| constant_input(policy.obs_std[j], eps))
             .collect(),
@@ -121,6 +137,8 @@ pub fn warm_start(
             )
         }
     };
+
+    new_inputs.extend(file_in..file_in + appended);
 
     let dev = Device::Cpu;
     let last = ppo.model.actor.layers.len() - 1;
@@ -135,11 +153,17 @@ pub fn warm_start(
         let (o, n) = l.weight.as_tensor().dims2()?;
         let mut w = w.clone();
         if i == 0 {
-            for row in w.chunks_exact_mut(n) {
-                for &j in &new_inputs {
+            // each output row: the file's columns (constant ones zeroed), then zeros for
+            // the appended inputs
+            let mut padded = Vec::with_capacity(o * n);
+            for row in w.chunks_exact_mut(file_in) {
+                for &j in new_inputs.iter().filter(|&&j| j < file_in) {
                     row[j] = 0.0;
                 }
+                padded.extend_from_slice(row);
+                padded.resize(padded.len() + (n - file_in), 0.0);
             }
+            w = padded;
         }
         let mut wt = Tensor::from_vec(w, (o, n), &dev)?;
         let mut bt = Tensor::from_vec(b.clone(), o, &dev)?;
@@ -156,8 +180,8 @@ pub fn warm_start(
 
     if let Some(norm) = ppo.normalizer.as_mut() {
         let c = PRIOR_SAMPLES as f64;
-        // The row may be wider than the file's input (asymmetric critic): the critic-only
-        // tail starts like a new input.
+        // The row may be wider than the file's input (appended obs_extra terms, an
+        // asymmetric critic's critic-only tail): those start like a new input.
         let mut n = Normalizer::new(norm.dim(), eps);
         for j in 0..n.dim() {
             if j >= policy.obs_mean.len() || new_inputs.contains(&j) {

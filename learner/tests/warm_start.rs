@@ -154,3 +154,52 @@ fn files_that_do_not_fit_are_refused_and_change_nothing() {
     assert_eq!(before.layers, after.layers);
     assert_eq!(before.obs_std, after.obs_std);
 }
+
+/// A run that appends terms to the file's layout (`obs_extra`: sin φ, cos φ) starts from
+/// the file's function: the appended inputs have zero columns and start at mean 0,
+/// variance 1; a run that drops or reorders the file's terms is refused.
+#[test]
+fn appended_observation_terms_start_with_zero_weight() {
+    use deploy::obs::{ObsTerm, ObsTermSpec};
+    let meta = full_meta();
+    let file = old_policy(&meta);
+    let d = file.obs_mean.len();
+    let mut terms = meta.observation.clone();
+    terms.push(ObsTermSpec::new(ObsTerm::CpgPhiSin));
+    terms.push(ObsTermSpec::new(ObsTerm::CpgPhiCos));
+    let wide = PolicyMeta::a1(ActionSpace::Cpg, terms);
+    let dw = d + 8;
+    let mut ppo = Ppo::new(dw, 12, cfg(77, Vec::new(), true), &Device::Cpu).unwrap();
+    let w = warm_start(&mut ppo, &file, &wide).unwrap();
+    let mut want = CONSTANT.to_vec();
+    want.extend(d..dw);
+    assert_eq!(w.new_inputs, want);
+    let again = ppo.export_policy(wide.clone()).unwrap();
+    assert_eq!(again.obs_mean.len(), dw);
+    for j in d..dw {
+        assert!(again.obs_mean[j].abs() < 1e-6 && (again.obs_std[j] - 1.0).abs() < 0.02);
+    }
+    let (mut old, mut new) = (Mlp::new(&file).unwrap(), Mlp::new(&again).unwrap());
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let obs = old_task_obs(32, d, &mut rng);
+    let (mut a, mut b) = ([0f32; 12], [0f32; 12]);
+    for row in obs.chunks_exact(d) {
+        old.act(row, &mut a);
+        // whatever sin φ, cos φ are, the action is the file's
+        let mut wide_row = row.to_vec();
+        wide_row.extend((0..8).map(|k| if k < 4 { 0.7 } else { -0.7 }));
+        new.act(&wide_row, &mut b);
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+        }
+    }
+    // the file's terms must come first, in order
+    let mut swapped = wide.observation.clone();
+    swapped.swap(0, 1);
+    let bad = PolicyMeta::a1(ActionSpace::Cpg, swapped);
+    let mut fresh = Ppo::new(dw, 12, cfg(77, Vec::new(), true), &Device::Cpu).unwrap();
+    assert!(matches!(
+        warm_start(&mut fresh, &file, &bad),
+        Err(WarmStartError::Mismatch(m)) if m.contains("observation layouts differ")
+    ));
+}
