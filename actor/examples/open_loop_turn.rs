@@ -2,7 +2,8 @@
 //! leg holds a constant (μ, ω, ψ = 0) and a fixed stepping direction φ set after reset:
 //! "tangent" points each leg's stroke along the circle through its foot (the pattern an
 //! in-place turn needs), "skid" strokes the left legs forward and the right legs back.
-//! Prints the mean yaw rate over 5–15 s and falls for a few (μ, ω) — the open-loop
+//! Prints the mean yaw rate over 5–15 s and falls for a few (μ, ω) (a fall resets the
+//! robot; the pattern is set again) — the open-loop
 //! ceiling the learned omnidirectional policy is compared with in docs/results.md.
 use actor::config::EnvConfig;
 use actor::vec_env::VecEnv;
@@ -20,15 +21,17 @@ fn main() -> anyhow::Result<()> {
         ("skid-", [0.0, pi - 1e-6, 0.0, pi - 1e-6]),
     ];
     let n = 4;
-    for (name, phi) in patterns {
-        for (mu, omega) in [(1.5, 2.25), (2.0, 2.25), (2.0, 3.0), (2.0, 4.0)] {
-            let mut v = VecEnv::from_config(EnvConfig::default(), n, 1, 7)?;
-            for b in v.batches_mut() {
-                for e in b.envs.iter_mut() {
-                    let c = e.ctrl.cpg_mut().expect("policy oscillators");
-                    c.state.phi = phi;
-                }
+    let set_phi = |v: &mut VecEnv, phi: [f64; 4]| {
+        for b in v.batches_mut() {
+            for e in b.envs.iter_mut() {
+                e.ctrl.cpg_mut().expect("policy oscillators").state.phi = phi;
             }
+        }
+    };
+    for (name, phi) in patterns {
+        for (mu, omega) in [(1.2, 2.25), (1.3, 2.25), (1.5, 2.25), (1.5, 3.0)] {
+            let mut v = VecEnv::from_config(EnvConfig::default(), n, 1, 7)?;
+            set_phi(&mut v, phi);
             let sp = CpgSetpoints {
                 mu: [mu; 4],
                 omega_hz: [omega; 4],
@@ -39,7 +42,12 @@ fn main() -> anyhow::Result<()> {
             let (mut falls, mut wz, mut vxy, mut k) = (0, 0.0, 0.0, 0usize);
             for step in 0..1500 {
                 v.step(&actions);
-                falls += v.buf.terminated.iter().filter(|x| **x == 1).count();
+                let fell = v.buf.terminated.iter().filter(|x| **x == 1).count();
+                if fell > 0 {
+                    // a reset puts φ back near 0: set the pattern again (ψ = 0 holds it)
+                    falls += fell;
+                    set_phi(&mut v, phi);
+                }
                 if step >= 500 {
                     for b in v.batches() {
                         for e in &b.envs {
