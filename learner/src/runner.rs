@@ -91,6 +91,13 @@ pub struct TrainConfig {
     /// Start the actor from this policy file (path relative to the working directory;
     /// [`crate::warm_start`]); ignored when resuming from a checkpoint.
     pub init_policy: Option<PathBuf>,
+    /// How many samples the `init_policy` file's observation statistics count as
+    /// (default [`crate::warm_start::PRIOR_SAMPLES`], ≈ 4 iterations: the new task's
+    /// statistics take over). A warm start into the same observations under another
+    /// command distribution wants the file's own `trained_env_steps` instead: the
+    /// normalizer then moves as slowly as a resumed run's, and the policy's function
+    /// does not drift while the fresh critic warms up.
+    pub init_policy_prior_samples: Option<u64>,
     /// Deterministic evaluation during training and the best snapshot
     /// ([`crate::selection`]); off unless `eval.interval > 0`.
     pub eval: SelectionConfig,
@@ -112,6 +119,7 @@ impl Default for TrainConfig {
             save_interval: 25,
             stagger_episodes: true,
             init_policy: None,
+            init_policy_prior_samples: None,
             eval: SelectionConfig::default(),
         }
     }
@@ -138,6 +146,9 @@ impl TrainConfig {
             .validate()
             .map_err(|e| RunnerError::Config(e.to_string()))?;
         let bad = |m: &str| Err(RunnerError::Config(m.to_string()));
+        if self.init_policy_prior_samples == Some(0) {
+            return bad("init_policy_prior_samples must be at least 1");
+        }
         if self.num_envs == 0 || self.threads == 0 || self.threads > self.num_envs {
             return bad("need 1 ≤ threads ≤ num_envs");
         }
@@ -206,10 +217,15 @@ pub fn policy_meta(env: &EnvConfig, layout: &deploy::obs::ObsLayout) -> PolicyMe
 }
 
 /// Load `path` and warm-start `ppo` from it ([`crate::warm_start`]).
-pub fn init_from_policy(ppo: &mut Ppo, path: &Path, meta: &PolicyMeta) -> Result<(), RunnerError> {
+pub fn init_from_policy(
+    ppo: &mut Ppo,
+    path: &Path,
+    meta: &PolicyMeta,
+    prior_samples: u64,
+) -> Result<(), RunnerError> {
     let f = deploy::policy::PolicyFile::load(path)
         .map_err(|e| RunnerError::Config(format!("init_policy {}: {e}", path.display())))?;
-    let w = crate::warm_start::warm_start(ppo, &f, meta)?;
+    let w = crate::warm_start::warm_start(ppo, &f, meta, prior_samples)?;
     tracing::info!(
         path = %path.display(),
         from_version = w.from_version,
@@ -236,7 +252,10 @@ pub fn fresh_learner(
         &Device::Cpu,
     )?;
     if let Some(path) = &cfg.init_policy {
-        init_from_policy(&mut p, path, meta)?;
+        let prior = cfg
+            .init_policy_prior_samples
+            .unwrap_or(crate::warm_start::PRIOR_SAMPLES);
+        init_from_policy(&mut p, path, meta, prior)?;
     }
     Ok(p)
 }

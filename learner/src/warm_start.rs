@@ -9,8 +9,9 @@
 //! - the actor layers are copied; the output layer is divided by this run's
 //!   `action_scale` (the file has it folded in, [`crate::model::ActorCritic::export_policy`]);
 //! - the normalizer starts from the file's `obs_norm.mean` / `obs_norm.std` as if it had
-//!   seen [`PRIOR_SAMPLES`] samples, so the new task's statistics take over within a few
-//!   iterations instead of jumping on the first batch;
+//!   seen [`PRIOR_SAMPLES`] samples (the run's `init_policy_prior_samples`), so the new
+//!   task's statistics take over within a few iterations instead of jumping on the first
+//!   batch;
 //! - an observation that was constant in the old task (a command the forward task never
 //!   varied: its std is the normalizer's eps) normalizes to 0 there, so its first-layer
 //!   column never learned anything; it is zeroed (the old function is unchanged) and
@@ -66,11 +67,13 @@ fn constant_input(std: f32, eps: f64) -> bool {
 }
 
 /// Seed `ppo` (fresh) with the actor and statistics of `policy`; `expect` is the
-/// metadata this run would export (its observation layout and action space).
+/// metadata this run would export (its observation layout and action space). The file's
+/// statistics count as `prior_samples` samples ([`PRIOR_SAMPLES`] by default).
 pub fn warm_start(
     ppo: &mut Ppo,
     policy: &PolicyFile,
     expect: &PolicyMeta,
+    prior_samples: u64,
 ) -> Result<WarmStart, WarmStartError> {
     let bad = |m: String| Err(WarmStartError::Mismatch(m));
     if policy.meta.action_space != expect.action_space {
@@ -179,7 +182,7 @@ pub fn warm_start(
     }
 
     if let Some(norm) = ppo.normalizer.as_mut() {
-        let c = PRIOR_SAMPLES as f64;
+        let c = prior_samples.max(1) as f64;
         // The row may be wider than the file's input (appended obs_extra terms, an
         // asymmetric critic's critic-only tail): those start like a new input.
         let mut n = Normalizer::new(norm.dim(), eps);
@@ -193,7 +196,7 @@ pub fn warm_start(
                 n.m2[j] = sd * sd * c;
             }
         }
-        n.count = PRIOR_SAMPLES;
+        n.count = prior_samples.max(1);
         *norm = n;
     }
     Ok(WarmStart {

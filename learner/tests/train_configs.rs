@@ -26,8 +26,13 @@ fn shipped_train_configs_are_valid() {
             let d = layout.dim();
             let mut ppo =
                 learner::ppo::Ppo::new(d, 12, c.ppo.clone(), &candle_core::Device::Cpu).unwrap();
-            learner::warm_start::warm_start(&mut ppo, &file, &meta)
-                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            learner::warm_start::warm_start(
+                &mut ppo,
+                &file,
+                &meta,
+                learner::warm_start::PRIOR_SAMPLES,
+            )
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         }
         n += 1;
     }

@@ -6,7 +6,7 @@ use candle_core::Device;
 use deploy::obs::ObsSpace;
 use deploy::policy::{ActionSpace, Mlp, PolicyFile, PolicyMeta};
 use learner::ppo::{Ppo, PpoConfig};
-use learner::warm_start::{warm_start, WarmStartError};
+use learner::warm_start::{warm_start, WarmStartError, PRIOR_SAMPLES};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -67,7 +67,7 @@ fn warm_started_learner_computes_the_file_policy() {
         .chain([0.3; 4])
         .collect();
     let mut ppo = Ppo::new(d, 12, cfg(77, scale, true), &Device::Cpu).unwrap();
-    let w = warm_start(&mut ppo, &file, &meta).unwrap();
+    let w = warm_start(&mut ppo, &file, &meta, PRIOR_SAMPLES).unwrap();
     assert_eq!(w.new_inputs, CONSTANT.to_vec());
     assert_eq!(w.from_version, 400);
     assert_eq!(w.from_env_steps, 3_000_000);
@@ -133,21 +133,21 @@ fn files_that_do_not_fit_are_refused_and_change_nothing() {
     };
     // Another observation layout.
     let medium = PolicyMeta::a1(ActionSpace::Cpg, ObsSpace::Medium.layout().terms().to_vec());
-    let m = mismatch(warm_start(&mut ppo, &file, &medium));
+    let m = mismatch(warm_start(&mut ppo, &file, &medium, PRIOR_SAMPLES));
     assert!(m.contains("observation layouts differ"), "{m}");
     // Another action space.
     let jpd = PolicyMeta::a1(ActionSpace::JointPd, meta.observation.clone());
-    let m = mismatch(warm_start(&mut ppo, &file, &jpd));
+    let m = mismatch(warm_start(&mut ppo, &file, &jpd, PRIOR_SAMPLES));
     assert!(m.contains("action space"), "{m}");
     // Other layer sizes.
     let mut small = cfg(77, Vec::new(), true);
     small.model.actor_hidden_dims = vec![64, 64];
     let mut other = Ppo::new(d, 12, small, &Device::Cpu).unwrap();
-    let m = mismatch(warm_start(&mut other, &file, &meta));
+    let m = mismatch(warm_start(&mut other, &file, &meta, PRIOR_SAMPLES));
     assert!(m.contains("actor layers"), "{m}");
     // Normalization off while the file normalizes.
     let mut plain = Ppo::new(d, 12, cfg(77, Vec::new(), false), &Device::Cpu).unwrap();
-    let m = mismatch(warm_start(&mut plain, &file, &meta));
+    let m = mismatch(warm_start(&mut plain, &file, &meta, PRIOR_SAMPLES));
     assert!(m.contains("obs_normalization"), "{m}");
     // Nothing was changed by the refusals.
     let after = ppo.export_policy(meta).unwrap();
@@ -170,7 +170,7 @@ fn appended_observation_terms_start_with_zero_weight() {
     let wide = PolicyMeta::a1(ActionSpace::Cpg, terms);
     let dw = d + 8;
     let mut ppo = Ppo::new(dw, 12, cfg(77, Vec::new(), true), &Device::Cpu).unwrap();
-    let w = warm_start(&mut ppo, &file, &wide).unwrap();
+    let w = warm_start(&mut ppo, &file, &wide, PRIOR_SAMPLES).unwrap();
     let mut want = CONSTANT.to_vec();
     want.extend(d..dw);
     assert_eq!(w.new_inputs, want);
@@ -199,7 +199,40 @@ fn appended_observation_terms_start_with_zero_weight() {
     let bad = PolicyMeta::a1(ActionSpace::Cpg, swapped);
     let mut fresh = Ppo::new(dw, 12, cfg(77, Vec::new(), true), &Device::Cpu).unwrap();
     assert!(matches!(
-        warm_start(&mut fresh, &file, &bad),
+        warm_start(&mut fresh, &file, &bad, PRIOR_SAMPLES),
         Err(WarmStartError::Mismatch(m)) if m.contains("observation layouts differ")
     ));
+}
+
+/// `init_policy_prior_samples`: the file's statistics count as that many samples, so a
+/// batch from another distribution moves them by batch / (prior + batch) — far less with
+/// the file's own trained count than with the default.
+#[test]
+fn prior_samples_set_how_fast_the_statistics_move() {
+    let meta = full_meta();
+    let file = old_policy(&meta);
+    let d = file.obs_mean.len();
+    let j = 10; // a varying input
+    let shifted: Vec<f32> = {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut o = old_task_obs(12_288, d, &mut rng);
+        for row in o.chunks_exact_mut(d) {
+            row[j] += 5.0;
+        }
+        o
+    };
+    let moved = |prior: u64| {
+        let mut ppo = Ppo::new(d, 12, cfg(77, Vec::new(), true), &Device::Cpu).unwrap();
+        warm_start(&mut ppo, &file, &meta, prior).unwrap();
+        let n = ppo.normalizer.as_mut().unwrap();
+        let before = n.mean[j];
+        n.update(&shifted);
+        n.mean[j] - before
+    };
+    let (fast, slow) = (moved(PRIOR_SAMPLES), moved(file.meta.trained_env_steps));
+    // closed form: 5 · batch / (prior + batch), up to the batch's own mean offset
+    let want = |prior: f64| 5.0 * 12_288.0 / (prior + 12_288.0);
+    assert!((fast - want(PRIOR_SAMPLES as f64)).abs() < 0.15, "{fast}");
+    assert!((slow - want(3e6)).abs() < 0.01, "{slow}");
+    assert!(fast > 40.0 * slow, "{fast} vs {slow}");
 }
