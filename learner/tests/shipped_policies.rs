@@ -155,8 +155,8 @@ fn policies_without_joint_state_carry_15_kg_at_h_0_22() {
     }
 }
 
-/// Result 3 (not reached): the omnidirectional policy (run omni10, ψ drift) on the four
-/// Table II commands, 10 seeds × 20 s each. It is checked against where it stands, not
+/// Result 3 (not reached): the omnidirectional policy (runs omni10 and omni13: ψ drift,
+/// then `zero_prob`) on the four Table II commands, 10 seeds × 20 s each. It is checked against where it stands, not
 /// the paper's 0.05: tracking error (mean over robots of |v − v*|₁, a fall counting
 /// 1 + |v*|₁, as `[eval]` selects) well below standing still's, and at most one fall.
 #[test]
@@ -187,7 +187,7 @@ fn omni_full_tracks_table_ii_better_than_standing_still() {
     eprintln!("Table II score {mean:.3} (standing still {still:.3}), {falls} falls");
     assert!(falls <= 1, "{falls} falls in 40 episodes");
     assert!(
-        mean < 0.35,
-        "Table II score {mean:.3} ≥ 0.35 (measured 0.24)"
+        mean < 0.25,
+        "Table II score {mean:.3} ≥ 0.25 (measured 0.166; the previous file 0.243)"
     );
 }
