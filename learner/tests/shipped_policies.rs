@@ -188,6 +188,6 @@ fn omni_full_tracks_table_ii_better_than_standing_still() {
     assert!(falls <= 1, "{falls} falls in 40 episodes");
     assert!(
         mean < 0.25,
-        "Table II score {mean:.3} ≥ 0.25 (measured 0.166; the previous file 0.243)"
+        "Table II score {mean:.3} ≥ 0.25 (measured 0.152; the previous file 0.243)"
     );
 }
