@@ -336,23 +336,6 @@ impl Default for EnvConfig {
     }
 }
 
-/// Whether a term reads the oscillators (absent from the Joint-PD baseline's layouts).
-pub fn is_cpg_term(t: ObsTerm) -> bool {
-    matches!(
-        t,
-        ObsTerm::CpgR
-            | ObsTerm::CpgRDot
-            | ObsTerm::CpgTheta
-            | ObsTerm::CpgThetaSin
-            | ObsTerm::CpgThetaCos
-            | ObsTerm::CpgThetaDot
-            | ObsTerm::CpgPhi
-            | ObsTerm::CpgPhiDot
-            | ObsTerm::CpgPhiSin
-            | ObsTerm::CpgPhiCos
-    )
-}
-
 fn check_range(key: &'static str, r: Range, lo: f64, hi: f64) -> Result<(), ConfigError> {
     if !(r[0].is_finite() && r[1].is_finite()) || r[0] > r[1] || r[0] < lo || r[1] > hi {
         return Err(ConfigError::Invalid {
@@ -413,7 +396,7 @@ impl EnvConfig {
             )?;
             check(
                 "obs_extra",
-                self.action_space == ActionSpaceKind::Cpg || !is_cpg_term(*t),
+                self.action_space == ActionSpaceKind::Cpg || !t.is_cpg(),
                 format!("{t:?}: the Joint-PD baseline has no oscillators"),
             )?;
         }

@@ -36,7 +36,7 @@ pub fn obs_layout(obs: ObsSpace, action: ActionSpaceKind) -> ObsLayout {
     let terms: Vec<ObsTermSpec> = obs
         .terms()
         .into_iter()
-        .filter(|t| action == ActionSpaceKind::Cpg || !crate::config::is_cpg_term(*t))
+        .filter(|t| action == ActionSpaceKind::Cpg || !t.is_cpg())
         .map(ObsTermSpec::new)
         .collect();
     ObsLayout::new(terms).expect("preset-derived layouts are valid")

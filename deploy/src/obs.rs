@@ -88,6 +88,23 @@ impl ObsTerm {
         ObsTerm::CpgPhiCos,
     ];
 
+    /// Whether the term reads the oscillators (absent from the Joint-PD baseline's layouts).
+    pub const fn is_cpg(self) -> bool {
+        matches!(
+            self,
+            ObsTerm::CpgR
+                | ObsTerm::CpgRDot
+                | ObsTerm::CpgTheta
+                | ObsTerm::CpgThetaSin
+                | ObsTerm::CpgThetaCos
+                | ObsTerm::CpgThetaDot
+                | ObsTerm::CpgPhi
+                | ObsTerm::CpgPhiDot
+                | ObsTerm::CpgPhiSin
+                | ObsTerm::CpgPhiCos
+        )
+    }
+
     /// Dimension of the term.
     pub const fn dim(self) -> usize {
         match self {
@@ -377,14 +394,17 @@ impl ObsLayout {
     }
 }
 
+/// Write `f` of each per-leg (or per-joint) value, as `f32`.
+fn put_map(dst: &mut [f32], src: &[f64], f: impl Fn(f64) -> f64) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = f(*s) as f32;
+    }
+}
+
 fn write_raw(term: ObsTerm, inp: &ObsInput<'_>, dst: &mut [f32]) {
     let r = inp.robot;
     let c = inp.cpg;
-    let put = |dst: &mut [f32], src: &[f64]| {
-        for (d, s) in dst.iter_mut().zip(src) {
-            *d = *s as f32;
-        }
-    };
+    let put = |dst: &mut [f32], src: &[f64]| put_map(dst, src, |v| v);
     match term {
         ObsTerm::Command => put(dst, &inp.command),
         ObsTerm::BaseLinVel => put(dst, &r.base_lin_vel),
@@ -405,28 +425,12 @@ fn write_raw(term: ObsTerm, inp: &ObsInput<'_>, dst: &mut [f32]) {
         ObsTerm::CpgR => put(dst, &c.r),
         ObsTerm::CpgRDot => put(dst, &c.r_dot),
         ObsTerm::CpgTheta => put(dst, &c.theta),
-        ObsTerm::CpgThetaSin => {
-            for (d, th) in dst.iter_mut().zip(&c.theta) {
-                *d = th.sin() as f32;
-            }
-        }
-        ObsTerm::CpgThetaCos => {
-            for (d, th) in dst.iter_mut().zip(&c.theta) {
-                *d = th.cos() as f32;
-            }
-        }
+        ObsTerm::CpgThetaSin => put_map(dst, &c.theta, f64::sin),
+        ObsTerm::CpgThetaCos => put_map(dst, &c.theta, f64::cos),
         ObsTerm::CpgThetaDot => put(dst, &c.theta_dot),
         ObsTerm::CpgPhi => put(dst, &c.phi),
         ObsTerm::CpgPhiDot => put(dst, &c.phi_dot),
-        ObsTerm::CpgPhiSin => {
-            for (d, phi) in dst.iter_mut().zip(&c.phi) {
-                *d = phi.sin() as f32;
-            }
-        }
-        ObsTerm::CpgPhiCos => {
-            for (d, phi) in dst.iter_mut().zip(&c.phi) {
-                *d = phi.cos() as f32;
-            }
-        }
+        ObsTerm::CpgPhiSin => put_map(dst, &c.phi, f64::sin),
+        ObsTerm::CpgPhiCos => put_map(dst, &c.phi, f64::cos),
     }
 }

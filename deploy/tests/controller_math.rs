@@ -562,6 +562,24 @@ fn phi_sin_cos_terms_are_continuous_across_the_wrap() {
 }
 
 #[test]
+fn cpg_terms_are_the_oscillator_readings() {
+    // `is_cpg` decides which terms a Joint-PD layout may not hold: exactly the terms
+    // that read the oscillators, i.e. the `cpg_*` names of the policy-file vocabulary.
+    for t in ObsTerm::ALL {
+        let name = serde_json::to_string(&t).unwrap();
+        assert_eq!(t.is_cpg(), name.starts_with("\"cpg_"), "{name}");
+    }
+    // The presets: minimal is contacts + oscillator states only.
+    let minimal: Vec<ObsTerm> = ObsSpace::Minimal
+        .layout()
+        .terms()
+        .iter()
+        .map(|t| t.name)
+        .collect();
+    assert_eq!(minimal.iter().filter(|t| !t.is_cpg()).count(), 1);
+}
+
+#[test]
 fn observation_layout_validation() {
     let mut t = ObsTermSpec::new(ObsTerm::JointVel);
     t.dim = 11;
