@@ -2,8 +2,10 @@
 //! leg holds a constant (μ, ω, ψ = 0) and a fixed stepping direction φ set after reset:
 //! "tangent" points each leg's stroke along the circle through its foot (the pattern an
 //! in-place turn needs), "skid" strokes the left legs forward and the right legs back.
-//! Prints the mean yaw rate over 5–15 s and falls for a few (μ, ω) (a fall resets the
-//! robot; the pattern is set again) — the open-loop
+//! "side" strokes every leg sideways (φ = ±π/2) and "diag" at 45° (φ = π/4), the Table II
+//! side-step and diagonal commands.
+//! Prints the mean body-frame vx, vy and yaw rate over 5–15 s and falls for a few (μ, ω)
+//! (a fall resets the robot; the pattern is set again) — the open-loop
 //! ceiling the learned omnidirectional policy is compared with in docs/results.md.
 use actor::config::EnvConfig;
 use actor::vec_env::VecEnv;
@@ -14,11 +16,14 @@ fn main() -> anyhow::Result<()> {
     // FR, FL, RR, RL feet at (±0.183, ±0.127) m from the trunk centre
     let t = (0.183f64).atan2(0.127);
     let pi = std::f64::consts::PI;
-    let patterns: [(&str, [f64; 4]); 4] = [
+    let patterns: [(&str, [f64; 4]); 7] = [
         ("tangent+", [t, pi - t, -t, t - pi]),
         ("tangent-", [t - pi, -t, pi - t, t]),
         ("skid+", [pi - 1e-6, 0.0, pi - 1e-6, 0.0]),
         ("skid-", [0.0, pi - 1e-6, 0.0, pi - 1e-6]),
+        ("side+", [pi / 2.0; 4]),
+        ("side-", [-pi / 2.0; 4]),
+        ("diag+", [pi / 4.0; 4]),
     ];
     let n = 4;
     let set_phi = |v: &mut VecEnv, phi: [f64; 4]| {
@@ -39,7 +44,7 @@ fn main() -> anyhow::Result<()> {
             };
             let u = CpgActionMap::PAPER.unmap(&sp);
             let actions: Vec<f32> = (0..n).flat_map(|_| u).collect();
-            let (mut falls, mut wz, mut vxy, mut k) = (0, 0.0, 0.0, 0usize);
+            let (mut falls, mut wz, mut vx, mut vy, mut k) = (0, 0.0, 0.0, 0.0, 0usize);
             for step in 0..1500 {
                 v.step(&actions);
                 let fell = v.buf.terminated.iter().filter(|x| **x == 1).count();
@@ -52,16 +57,18 @@ fn main() -> anyhow::Result<()> {
                     for b in v.batches() {
                         for e in &b.envs {
                             wz += e.state.base_ang_vel[2];
-                            vxy += e.state.base_lin_vel[0].hypot(e.state.base_lin_vel[1]);
+                            vx += e.state.base_lin_vel[0];
+                            vy += e.state.base_lin_vel[1];
                             k += 1;
                         }
                     }
                 }
             }
             println!(
-                "{name:9} mu {mu:.2} omega {omega:.2} Hz: wz {:+.3} rad/s, |v_xy| {:.3} m/s, falls {falls}/{n}",
-                wz / k as f64,
-                vxy / k as f64
+                "{name:9} mu {mu:.2} omega {omega:.2} Hz: vx {:+.3} vy {:+.3} m/s, wz {:+.3} rad/s, falls {falls}/{n}",
+                vx / k as f64,
+                vy / k as f64,
+                wz / k as f64
             );
         }
     }
