@@ -147,6 +147,9 @@ pub struct SeedResult {
     pub body_height: f64,
     /// Mechanical cost of transport.
     pub cost_of_transport: f64,
+    /// Each leg's stepping direction: the circular mean of its CPG orientation φ over
+    /// the window (rad; FR, FL, RR, RL); None for Joint PD.
+    pub phi: Option<[f64; NUM_LEGS]>,
     /// Gait figures.
     pub gait: GaitMetrics,
 }
@@ -184,6 +187,9 @@ pub struct EvalResult {
     pub clearance: f64,
     /// Cost of transport.
     pub cost_of_transport: f64,
+    /// Each leg's stepping direction φ (circular mean over the window and the seeds that
+    /// did not fall; rad; FR, FL, RR, RL); None for Joint PD.
+    pub phi: Option<[f64; NUM_LEGS]>,
     /// Wall-clock seconds of the evaluation.
     pub wall_s: f64,
     /// Per seed.
@@ -338,6 +344,13 @@ struct Acc {
     energy: f64,
     start_xy: Option<[f64; 2]>,
     end_xy: [f64; 2],
+    /// Σ (cos φ, sin φ) per leg.
+    phi_cs: [[f64; 2]; NUM_LEGS],
+}
+
+/// Circular mean of unit vectors summed as (Σ cos, Σ sin): the angle in (−π, π].
+fn circular_mean(cs: [f64; 2]) -> f64 {
+    cs[1].atan2(cs[0])
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -358,6 +371,7 @@ pub fn evaluate(
     let t0 = std::time::Instant::now();
     let cfg = env_config_for(policy, base, spec)?;
     let (obs_space, action) = (cfg.obs, cfg.action_space);
+    let has_cpg = action == ActionSpaceKind::Cpg;
     let model = RobotModel::from_urdf_file(actor::resolve_path(&cfg.urdf))
         .map_err(|e| EvalError::Robot(e.to_string()))?;
     let n = spec.seeds;
@@ -474,6 +488,10 @@ pub fn evaluate(
                 a.start_xy = Some([s.base_pos[0], s.base_pos[1]]);
             }
             a.end_xy = [s.base_pos[0], s.base_pos[1]];
+            for (cs, phi) in a.phi_cs.iter_mut().zip(e.ctrl.cpg_state().phi) {
+                cs[0] += phi.cos();
+                cs[1] += phi.sin();
+            }
         }
     }
     let g = cfg.sim.gravity.abs();
@@ -504,6 +522,7 @@ pub fn evaluate(
                 } else {
                     f64::INFINITY
                 }),
+                phi: (has_cpg && !fell_now && a.n > 0).then(|| a.phi_cs.map(circular_mean)),
                 gait: gait[i].metrics(),
             }
         })
@@ -529,6 +548,15 @@ pub fn evaluate(
         body_height: mean_std(&col(|s| s.body_height)).0,
         clearance: mean_std(&col(|s| s.gait.clearance)).0,
         cost_of_transport: mean_std(&col(|s| s.cost_of_transport)).0,
+        phi: (has_cpg && !ok.is_empty()).then(|| {
+            std::array::from_fn(|l| {
+                let cs = ok
+                    .iter()
+                    .filter_map(|s| s.phi)
+                    .fold([0.0, 0.0], |a, p| [a[0] + p[l].cos(), a[1] + p[l].sin()]);
+                circular_mean(cs)
+            })
+        }),
         wall_s: t0.elapsed().as_secs_f64(),
         per_seed,
     };
@@ -538,7 +566,7 @@ pub fn evaluate(
 /// A one-line human summary row (the table's columns).
 pub fn table_header() -> String {
     format!(
-        "{:>6} {:>6} {:>6} {:>5} | {:>6} {:>6} {:>6} {:>5} {:>5} {:>6} {:>6} {:>6} {:>5}",
+        "{:>6} {:>6} {:>6} {:>5} | {:>6} {:>6} {:>6} {:>5} {:>5} {:>6} {:>6} {:>6} {:>5} | {}",
         "vx*",
         "vy*",
         "wz*",
@@ -551,7 +579,8 @@ pub fn table_header() -> String {
         "T (s)",
         "h (m)",
         "g (m)",
-        "CoT"
+        "CoT",
+        "φ FR, FL, RR, RL (rad)"
     )
 }
 
@@ -559,7 +588,7 @@ pub fn table_header() -> String {
 pub fn table_row(r: &EvalResult) -> String {
     let c = r.spec.command;
     format!(
-        "{:>6.2} {:>6.2} {:>6.2} {:>5.1} | {:>6.3} {:>6.3} {:>6.3} {:>2}/{:<2} {:>5.2} {:>6.3} {:>6.3} {:>6.3} {:>5.2}",
+        "{:>6.2} {:>6.2} {:>6.2} {:>5.1} | {:>6.3} {:>6.3} {:>6.3} {:>2}/{:<2} {:>5.2} {:>6.3} {:>6.3} {:>6.3} {:>5.2} | {}",
         c[0],
         c[1],
         c[2],
@@ -573,7 +602,11 @@ pub fn table_row(r: &EvalResult) -> String {
         r.period,
         r.body_height,
         r.clearance,
-        r.cost_of_transport
+        r.cost_of_transport,
+        r.phi.map_or_else(
+            || "-".to_string(),
+            |p| format!("{:+.2} {:+.2} {:+.2} {:+.2}", p[0], p[1], p[2], p[3])
+        )
     )
 }
 

@@ -248,6 +248,10 @@ fn open_loop_gait_walks_in_its_phi_direction() {
     };
     let left = run(std::f64::consts::FRAC_PI_2);
     assert_eq!(left.falls, 0, "{left:#?}");
+    // ψ = 0 holds φ: the reported stepping direction is the one set
+    for phi in left.phi.expect("CPG policy") {
+        assert!((phi - std::f64::consts::FRAC_PI_2).abs() < 1e-9, "{phi}");
+    }
     assert!(left.vy > 0.25 && left.vx.abs() < 0.2, "{left:#?}");
     let right = run(-std::f64::consts::FRAC_PI_2);
     assert_eq!(right.falls, 0, "{right:#?}");
@@ -255,4 +259,8 @@ fn open_loop_gait_walks_in_its_phi_direction() {
     let back = run(std::f64::consts::PI);
     assert_eq!(back.falls, 0, "{back:#?}");
     assert!(back.vx < -0.25 && back.vy.abs() < 0.1, "{back:#?}");
+    // the circular mean of φ = π (either side of the wrap) is ±π, not 0
+    for phi in back.phi.expect("CPG policy") {
+        assert!(phi.abs() > std::f64::consts::PI - 1e-9, "{phi}");
+    }
 }

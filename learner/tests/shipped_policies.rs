@@ -48,6 +48,8 @@ fn forward_medium_walks_without_falling() {
     assert_eq!(r.falls, 0, "{r:#?}");
     assert!(r.vx >= 0.48 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
+    // no oscillators, so no stepping direction to report
+    assert!(r.phi.is_none() && r.per_seed.iter().all(|s| s.phi.is_none()));
 }
 
 /// Result 2, obs_minimal (contact booleans + r, ṙ, θ, θ̇ only) trained with an
