@@ -30,7 +30,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Train on this machine.
+    /// Train on this machine (SIGINT / SIGTERM: finish the iteration, checkpoint, write the
+    /// policy, exit 0).
     Train {
         /// Run config (TOML).
         #[arg(long, default_value = "configs/train/forward.toml")]
@@ -307,7 +308,8 @@ fn main() -> Result<()> {
                 runner.cfg.threads,
                 runner.out_dir().display()
             );
-            let outcome = runner.train(!quiet)?;
+            let stop = stop_on_signals()?;
+            let outcome = runner.train_until(!quiet, &stop)?;
             let last = outcome.history.last();
             println!(
                 "{{\"policy\":\"{}\",\"iterations\":{},\"env_steps\":{},\"wall_s\":{:.1},\"mean_return\":{},\"vx_error\":{}}}",

@@ -22,6 +22,7 @@ use deploy::policy::{ActionSpace, PolicyError, PolicyFile, PolicyMeta};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -459,6 +460,17 @@ impl Runner {
     /// Train until `max_iterations` or `max_minutes`, with a progress bar; writes the
     /// metrics (CSV, MCAP, PNG), checkpoints and the final `policy.safetensors`.
     pub fn train(&mut self, progress: bool) -> Result<TrainOutcome, RunnerError> {
+        self.train_until(progress, &AtomicBool::new(false))
+    }
+
+    /// [`Runner::train`] that also ends when `stop` is set (a signal): the iteration in
+    /// progress finishes, then the checkpoint and the final policy are written as at the
+    /// limits, so a stopped run resumes from its last iteration.
+    pub fn train_until(
+        &mut self,
+        progress: bool,
+        stop: &AtomicBool,
+    ) -> Result<TrainOutcome, RunnerError> {
         let started = Instant::now();
         // A resumed run continues its metrics.csv instead of starting it over.
         let mut log = MetricsLog::open(&self.out, self.ppo.iteration)?;
@@ -489,6 +501,10 @@ impl Runner {
                 && started.elapsed().as_secs_f64() > 60.0 * self.cfg.max_minutes
             {
                 tracing::info!("time limit reached");
+                break;
+            }
+            if stop.load(Ordering::Relaxed) {
+                tracing::info!(iteration = self.ppo.iteration, "stopped by signal");
                 break;
             }
             let m = self.iteration(started)?;

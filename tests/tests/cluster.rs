@@ -501,3 +501,84 @@ fn hostile_trajectories_are_rejected_and_counted() {
     let _ = session.close().wait();
     eprintln!("hostile: {s3}");
 }
+
+/// Rows of a run's metrics.csv (header excluded).
+fn metrics_rows(run_dir: &Path) -> usize {
+    std::fs::read_to_string(run_dir.join("metrics.csv"))
+        .map(|s| s.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
+/// The `iteration` a checkpoint file records (its safetensors header's JSON).
+fn checkpoint_iteration(path: &Path) -> u64 {
+    let bytes = std::fs::read(path).expect("checkpoint");
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let meta: serde_json::Value =
+        serde_json::from_str(header["__metadata__"]["cpgrl-checkpoint"].as_str().unwrap()).unwrap();
+    meta["iteration"].as_u64().unwrap()
+}
+
+/// `learner train` (one process, no zenoh) on SIGTERM finishes its iteration, writes the
+/// checkpoint and the final policy and exits 0; `--resume` continues from that iteration
+/// (no periodic checkpoint was due, so the signal's is the only one).
+#[test]
+fn train_stops_on_sigterm_and_resumes_where_it_stopped() {
+    let _g = serial();
+    let _t = Timer::start();
+    let b = bins().expect("binaries");
+    let dir = scratch("train-sigterm");
+    let config = small_config(&dir, 8, 1_000_000, 1_000_000);
+    let run_dir = dir.join("run");
+    let cfg = config.to_str().unwrap();
+    let mut p = Proc::spawn(
+        &dir,
+        "train",
+        &b.learner,
+        &args(&["train", "--config", cfg, "--quiet"]),
+    )
+    .unwrap();
+    let t = Instant::now();
+    while metrics_rows(&run_dir) < 3 {
+        assert!(p.running(), "train exited early:\n{}", p.tail());
+        assert!(
+            t.elapsed() < Duration::from_secs(90),
+            "no progress:\n{}",
+            p.tail()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    p.signal("TERM").unwrap();
+    let st = p.wait_exit(60).unwrap();
+    assert!(st.success(), "exit {st}:\n{}", p.tail());
+    let done = metrics_rows(&run_dir);
+    assert!(done >= 3);
+    assert_eq!(
+        checkpoint_iteration(&run_dir.join("checkpoint.safetensors")),
+        done as u64
+    );
+    deploy_loads(&run_dir.join("policy.safetensors"));
+    let mut r = Proc::spawn(
+        &dir,
+        "resume",
+        &b.learner,
+        &args(&[
+            "train",
+            "--config",
+            cfg,
+            "--resume",
+            "--iterations",
+            &(done + 2).to_string(),
+            "--quiet",
+        ]),
+    )
+    .unwrap();
+    let st = r.wait_exit(90).unwrap();
+    assert!(st.success(), "resume exit {st}:\n{}", r.tail());
+    assert_eq!(metrics_rows(&run_dir), done + 2);
+    assert_eq!(
+        checkpoint_iteration(&run_dir.join("checkpoint.safetensors")),
+        done as u64 + 2
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
