@@ -157,10 +157,13 @@ fn policies_without_joint_state_carry_15_kg_at_h_0_22() {
     }
 }
 
-/// Result 3 (not reached): the omnidirectional policy (runs omni10 and omni13: ψ drift,
-/// then `zero_prob`) on the four Table II commands, 10 seeds × 20 s each. It is checked against where it stands, not
-/// the paper's 0.05: tracking error (mean over robots of |v − v*|₁, a fall counting
-/// 1 + |v*|₁, as `[eval]` selects) well below standing still's, and at most one fall.
+/// Result 3 (not reached): the omnidirectional policy (runs omni10, omni13 and omni17: ψ
+/// drift, then `zero_prob`, then a narrower tracking kernel) on the four Table II
+/// commands, 10 seeds × 20 s each. It is checked against where it stands, not the issue's
+/// 0.05 on every component: tracking error (mean over robots of |v − v*|₁, a fall
+/// counting 1 + |v*|₁, as `[eval]` selects) well below standing still's, at most one
+/// fall, and each commanded component (Table II's "command : actual") as close to the
+/// command as the paper's own full no-rand column (within 0.01).
 #[test]
 fn omni_full_tracks_table_ii_better_than_standing_still() {
     use learner::selection::{mean_score, score, score_commands, Outcome};
@@ -190,6 +193,28 @@ fn omni_full_tracks_table_ii_better_than_standing_still() {
     assert!(falls <= 1, "{falls} falls in 40 episodes");
     assert!(
         mean < 0.25,
-        "Table II score {mean:.3} ≥ 0.25 (measured 0.152; the previous file 0.243)"
+        "Table II score {mean:.3} ≥ 0.25 (measured 0.126; the previous files 0.152, 0.243)"
     );
+    // Table II, obs_full without randomization (docs/results.md): vx 0.447; vy 0.483;
+    // (vx, vy) (0.470, 0.476); ωz 0.463
+    let paper = [
+        [Some(0.447), None, None],
+        [None, Some(0.483), None],
+        [Some(0.470), Some(0.476), None],
+        [None, None, Some(0.463)],
+    ];
+    for (c, p) in commands.iter().zip(paper) {
+        let ours = [c.vx, c.vy, c.wz];
+        for k in 0..3 {
+            if let Some(p) = p[k] {
+                let ours = ours[k].expect("a robot that did not fall");
+                let (err, paper_err) = ((ours - c.command[k]).abs(), (p - c.command[k]).abs());
+                assert!(
+                    err <= paper_err + 0.01,
+                    "command {:?}, component {k}: {ours:.3} (paper {p})",
+                    c.command
+                );
+            }
+        }
+    }
 }
