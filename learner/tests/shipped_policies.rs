@@ -48,8 +48,8 @@ fn forward_medium_walks_without_falling() {
     assert_eq!(r.falls, 0, "{r:#?}");
     assert!(r.vx >= 0.48 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
-    // no oscillators, so no stepping direction to report
-    assert!(r.phi.is_none() && r.per_seed.iter().all(|s| s.phi.is_none()));
+    // a CPG-RL policy: every seed reports each leg's stepping direction
+    assert!(r.phi.is_some() && r.per_seed.iter().all(|s| s.phi.is_some()));
 }
 
 /// Result 2, obs_minimal (contact booleans + r, ṙ, θ, θ̇ only) trained with an
@@ -78,6 +78,8 @@ fn jointpd_special_walks_without_falling() {
     assert_eq!(r.falls, 0, "{r:#?}");
     assert!(r.vx >= 0.48 && r.vx <= 0.6, "vx {}", r.vx);
     assert!(r.wz.abs() < 0.1, "wz {}", r.wz);
+    // no oscillators, so no stepping direction to report
+    assert!(r.phi.is_none() && r.per_seed.iter().all(|s| s.phi.is_none()));
 }
 
 /// Results 4 and 5 with the policy trained on (continued with) randomization and the
