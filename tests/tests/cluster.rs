@@ -216,13 +216,21 @@ fn local_mode_trains_an_asymmetric_critic() {
     }
 }
 
-fn deploy_loads(policy: &Path) {
-    let bytes = std::fs::read(policy).expect("policy file");
-    assert!(bytes.len() > 1000);
-    // The policy file is a safetensors file with the cpgrl metadata.
+/// A safetensors file's size and its JSON header (8-byte little-endian length, then JSON).
+fn safetensors_header(path: &Path) -> (usize, serde_json::Value) {
+    let bytes = std::fs::read(path).expect("safetensors file");
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let header = std::str::from_utf8(&bytes[8..8 + n]).unwrap();
-    assert!(header.contains("cpgrl"), "{header}");
+    (
+        bytes.len(),
+        serde_json::from_slice(&bytes[8..8 + n]).unwrap(),
+    )
+}
+
+fn deploy_loads(policy: &Path) {
+    let (len, header) = safetensors_header(policy);
+    assert!(len > 1000);
+    // The policy file is a safetensors file with the cpgrl metadata.
+    assert!(header["__metadata__"]["cpgrl"].is_string(), "{header}");
 }
 
 /// kill -9 an actor mid-run: training continues, its liveliness disappears, a restarted
@@ -511,9 +519,7 @@ fn metrics_rows(run_dir: &Path) -> usize {
 
 /// The `iteration` a checkpoint file records (its safetensors header's JSON).
 fn checkpoint_iteration(path: &Path) -> u64 {
-    let bytes = std::fs::read(path).expect("checkpoint");
-    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let (_, header) = safetensors_header(path);
     let meta: serde_json::Value =
         serde_json::from_str(header["__metadata__"]["cpgrl-checkpoint"].as_str().unwrap()).unwrap();
     meta["iteration"].as_u64().unwrap()
