@@ -470,6 +470,15 @@ impl EnvConfig {
             -std::f64::consts::PI,
             std::f64::consts::PI,
         )?;
+        let sigma = match self.reward {
+            RewardConfig::Paper(r) => r.sigma,
+            RewardConfig::Special(r) => r.sigma,
+        };
+        check(
+            "reward.sigma",
+            sigma.is_finite() && sigma > 0.0,
+            format!("{sigma}: the tracking kernel exp(−x²/σ) needs a finite σ > 0"),
+        )?;
         if let Some(d) = self.cpg.psi_drift {
             check(
                 "cpg.psi_drift.sigma_hz",

@@ -592,3 +592,18 @@ fn obs_extra_appends_phi_sin_cos() {
         assert!(e.contains(want), "{toml}: {e}");
     }
 }
+
+#[test]
+fn reward_sigma_is_validated() {
+    // σ = 0 or NaN would make every tracking reward exp(−x²/σ) NaN (or 0): refused
+    for toml in [
+        "[reward]\nkind = \"paper\"\nsigma = 0.0\n",
+        "[reward]\nkind = \"paper\"\nsigma = nan\n",
+        "[reward]\nkind = \"special\"\nsigma = -0.25\n",
+    ] {
+        let e = EnvConfig::from_toml_str(toml).unwrap_err().to_string();
+        assert!(e.contains("reward.sigma"), "{toml}: {e}");
+    }
+    let ok = EnvConfig::from_toml_str("[reward]\nkind = \"paper\"\nsigma = 0.1\n");
+    assert!(ok.is_ok(), "{ok:?}");
+}
