@@ -117,6 +117,10 @@ pub struct CheckpointMeta {
     pub learning_rate: f64,
     /// Adam step count.
     pub adam_step: u64,
+    /// Each Adam variable's own step count, in variable order; absent in checkpoints
+    /// written before per-variable counts, which means `adam_step` for every variable.
+    #[serde(default)]
+    pub adam_param_steps: Option<Vec<u64>>,
     /// Learner RNG.
     pub rng: RngState,
     /// Normalizer sample count (None when off).
@@ -168,6 +172,7 @@ pub fn to_bytes(ppo: &Ppo, extra: serde_json::Value) -> Result<Vec<u8>, Checkpoi
         num_actions: ppo.model.num_actions,
         learning_rate: ppo.optimizer.lr,
         adam_step: ppo.optimizer.step_t,
+        adam_param_steps: Some(ppo.optimizer.params.iter().map(|p| p.step).collect()),
         rng: RngState::of(&ppo.rng),
         normalizer_count: ppo.normalizer.as_ref().map(|n| n.count),
         iteration: ppo.iteration,
@@ -240,7 +245,19 @@ pub fn from_bytes(
             .collect();
         Ok(Tensor::from_vec(v, like.dims(), device)?.to_dtype(like.dtype())?)
     };
-    for p in &mut ppo.optimizer.params {
+    let steps = match &meta.adam_param_steps {
+        Some(s) if s.len() != ppo.optimizer.params.len() => {
+            return Err(CheckpointError::Metadata(format!(
+                "adam_param_steps has {} entries for {} variables",
+                s.len(),
+                ppo.optimizer.params.len()
+            )))
+        }
+        Some(s) => s.clone(),
+        None => vec![meta.adam_step; ppo.optimizer.params.len()],
+    };
+    for (p, step) in ppo.optimizer.params.iter_mut().zip(steps) {
+        p.step = step;
         p.var.set(&f32_tensor(&p.name, p.var.as_tensor())?)?;
         p.m = f32_tensor(&format!("adam.m.{}", p.name), &p.m)?;
         p.v = f32_tensor(&format!("adam.v.{}", p.name), &p.v)?;

@@ -3,6 +3,13 @@
 //! neither a clip nor an Adam whose state can be saved (its `AdamW` keeps the moments
 //! private). The state (moments, step count, learning rate) is public so checkpoints
 //! can store and restore it bit for bit.
+//!
+//! As torch, each variable counts its own steps for the bias correction: a variable that
+//! got no gradient (the actor during the critic-only value warm-up) is skipped entirely,
+//! so its first step is a fresh Adam's first step. With one shared count, the moments of
+//! a variable that starts late begin at zero while the correction says they have been
+//! averaging for the whole warm-up, and its first few hundred steps are 2–6× the
+//! learning rate.
 
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
@@ -20,6 +27,9 @@ pub struct AdamParam {
     pub v: Tensor,
     /// A learning rate of its own (None: the optimizer's, which the schedule adapts).
     pub lr_override: Option<f64>,
+    /// Steps this variable took (torch's per-parameter `state['step']`): the exponent of
+    /// its bias correction.
+    pub step: u64,
 }
 
 /// Adam over a fixed, ordered list of variables.
@@ -33,7 +43,8 @@ pub struct Adam {
     pub beta2: f64,
     /// ε.
     pub eps: f64,
-    /// Steps taken.
+    /// Optimizer steps taken (every call of [`Adam::step`]; each variable counts its own
+    /// in [`AdamParam::step`]).
     pub step_t: u64,
     /// State, in variable order.
     pub params: Vec<AdamParam>,
@@ -57,6 +68,7 @@ impl Adam {
                     name,
                     var,
                     lr_override: None,
+                    step: 0,
                 })
             })
             .collect::<Result<_>>()?;
@@ -96,12 +108,13 @@ impl Adam {
     /// One Adam step with the gradients multiplied by `grad_scale` (the clip factor).
     pub fn step(&mut self, grads: &GradStore, grad_scale: f64) -> Result<()> {
         self.step_t += 1;
-        let t = self.step_t as i32;
-        let bc1 = 1.0 - self.beta1.powi(t);
-        let bc2 = 1.0 - self.beta2.powi(t);
-        let inv_sqrt_bc2 = 1.0 / bc2.sqrt();
         for p in &mut self.params {
             let Some(g) = grads.get(&p.var) else { continue };
+            p.step += 1;
+            let t = i32::try_from(p.step).unwrap_or(i32::MAX);
+            let bc1 = 1.0 - self.beta1.powi(t);
+            let bc2 = 1.0 - self.beta2.powi(t);
+            let inv_sqrt_bc2 = 1.0 / bc2.sqrt();
             let step_size = p.lr_override.unwrap_or(self.lr) / bc1;
             let g = if grad_scale != 1.0 {
                 g.affine(grad_scale, 0.0)?

@@ -101,9 +101,25 @@ fn value_warmup_trains_only_the_critic() {
     assert_eq!(snapshot(&ppo, "actor"), actor0);
     assert_eq!(snapshot(&ppo, "std"), std0);
     assert_ne!(snapshot(&ppo, "critic"), critic0);
+    // Each variable counts its own Adam steps: the actor's bias correction starts with
+    // its first step, not at the critic's 40th.
+    let steps = |ppo: &Ppo, prefix: &str| -> Vec<u64> {
+        ppo.optimizer
+            .params
+            .iter()
+            .filter(|p| p.name.starts_with(prefix))
+            .map(|p| p.step)
+            .collect()
+    };
+    assert!(steps(&ppo, "actor").iter().all(|&s| s == 0));
+    assert!(steps(&ppo, "std").iter().all(|&s| s == 0));
+    assert!(steps(&ppo, "critic").iter().all(|&s| s == 40));
     let it = toy::iteration(&mut ppo, &mut env, &mut st).unwrap();
     assert_eq!(it.update.kls.len(), 20);
     assert_ne!(snapshot(&ppo, "actor"), actor0);
+    assert!(steps(&ppo, "actor").iter().all(|&s| s == 20));
+    assert!(steps(&ppo, "critic").iter().all(|&s| s == 60));
+    assert_eq!(ppo.optimizer.step_t, 60);
 }
 
 /// With `critic_learning_rate` the critic steps at its own fixed rate: an actor rate of

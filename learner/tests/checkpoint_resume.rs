@@ -31,6 +31,7 @@ fn iterate(ppo: &mut Ppo, env: &mut PointMass, k: usize) -> Vec<f64> {
 fn fingerprint(ppo: &Ppo) -> Vec<u64> {
     let mut v = Vec::new();
     for p in &ppo.optimizer.params {
+        v.push(p.step);
         for t in [p.var.as_tensor(), &p.m, &p.v] {
             let x = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
             v.extend(x.iter().map(|f| f.to_bits() as u64));
