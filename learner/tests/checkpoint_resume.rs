@@ -91,3 +91,55 @@ fn resume_is_bit_identical() {
 fn refuses_garbage() {
     assert!(checkpoint::from_bytes(b"nope", &Device::Cpu).is_err());
 }
+
+/// `bytes` with the checkpoint's JSON metadata passed through `edit` (the safetensors
+/// header re-encoded; tensor offsets are relative to its end, so they stay valid).
+fn edit_meta(bytes: &[u8], edit: impl Fn(&mut serde_json::Value)) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let meta = &mut header["__metadata__"][checkpoint::METADATA_KEY];
+    let mut m: serde_json::Value = serde_json::from_str(meta.as_str().unwrap()).unwrap();
+    edit(&mut m);
+    *meta = serde_json::Value::String(m.to_string());
+    let mut h = serde_json::to_vec(&header).unwrap();
+    while h.len() % 8 != 0 {
+        h.push(b' ');
+    }
+    let mut out = (h.len() as u64).to_le_bytes().to_vec();
+    out.extend(h);
+    out.extend(&bytes[8 + n..]);
+    out
+}
+
+/// Per-variable Adam counts: a checkpoint written before them (no `adam_param_steps`)
+/// loads with the shared count for every variable; a list of the wrong length is refused.
+#[test]
+fn adam_counts_of_older_and_bad_checkpoints() {
+    let dev = Device::Cpu;
+    let mut cfg = cfg();
+    cfg.value_warmup_iterations = 1;
+    let mut p = Ppo::new(toy::OBS_DIM, toy::NUM_ACTIONS, cfg, &dev).unwrap();
+    let mut env = PointMass::new(N, 5);
+    iterate(&mut p, &mut env, 2);
+    let counts: Vec<u64> = p.optimizer.params.iter().map(|q| q.step).collect();
+    assert!(counts.contains(&20) && counts.contains(&40), "{counts:?}");
+    let bytes = checkpoint::to_bytes(&p, serde_json::Value::Null).unwrap();
+    let (same, _) = checkpoint::from_bytes(&bytes, &dev).unwrap();
+    let restored: Vec<u64> = same.optimizer.params.iter().map(|q| q.step).collect();
+    assert_eq!(restored, counts);
+
+    let old = edit_meta(&bytes, |m| {
+        m.as_object_mut().unwrap().remove("adam_param_steps");
+    });
+    let (o, _) = checkpoint::from_bytes(&old, &dev).unwrap();
+    assert!(o.optimizer.params.iter().all(|q| q.step == 40));
+
+    let bad = edit_meta(&bytes, |m| {
+        m["adam_param_steps"] = serde_json::json!([1, 2])
+    });
+    let err = checkpoint::from_bytes(&bad, &dev)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("adam_param_steps"), "{err}");
+}
