@@ -104,9 +104,10 @@ pub struct EvalSpec {
     pub randomize: bool,
     /// Record environment 0 for the MCAP file and plots.
     pub record: bool,
-    /// Gaussian noise added to the network output (the training exploration; 0 =
-    /// deterministic, as deployed).
-    pub action_std: f64,
+    /// Gaussian noise added to the network output (the training exploration): empty or
+    /// all 0 = deterministic, as deployed; one value for every action, or one per action
+    /// (μ ×4, ω ×4, ψ ×4, the learner's per-action std).
+    pub action_std: Vec<f64>,
 }
 
 impl Default for EvalSpec {
@@ -123,7 +124,7 @@ impl Default for EvalSpec {
             schedule: Vec::new(),
             randomize: false,
             record: false,
-            action_std: 0.0,
+            action_std: Vec::new(),
         }
     }
 }
@@ -353,6 +354,26 @@ fn circular_mean(cs: [f64; 2]) -> f64 {
     cs[1].atan2(cs[0])
 }
 
+/// The per-action exploration std of [`EvalSpec::action_std`] (None = deterministic).
+fn noise_std(std: &[f64]) -> Result<Option<[f64; NUM_ACTIONS]>, EvalError> {
+    if std.iter().any(|s| !s.is_finite() || *s < 0.0) {
+        return Err(EvalError::Config(format!(
+            "action_std needs finite values ≥ 0, got {std:?}"
+        )));
+    }
+    let per_action = match std.len() {
+        0 => return Ok(None),
+        1 => [std[0]; NUM_ACTIONS],
+        NUM_ACTIONS => std.try_into().expect("length checked"),
+        n => {
+            return Err(EvalError::Config(format!(
+                "action_std needs 1 or {NUM_ACTIONS} values, got {n}"
+            )))
+        }
+    };
+    Ok(per_action.iter().any(|s| *s > 0.0).then_some(per_action))
+}
+
 fn mean_std(v: &[f64]) -> (f64, f64) {
     if v.is_empty() {
         return (f64::NAN, f64::NAN);
@@ -384,6 +405,7 @@ pub fn evaluate(
             batch.obs_dim()
         )));
     }
+    let noise_std = noise_std(&spec.action_std)?;
     let d = batch.obs_dim();
     let mut buf = StepBuffers::new(n, d);
     batch.observe_all(&mut buf.obs);
@@ -414,10 +436,10 @@ pub fn evaluate(
             next_change += 1;
         }
         mlp.act_batch(&buf.obs, n, &mut actions);
-        if spec.action_std > 0.0 {
-            for a in actions.iter_mut() {
+        if let Some(std) = &noise_std {
+            for (i, a) in actions.iter_mut().enumerate() {
                 let e: f64 = StandardNormal.sample(&mut noise_rng);
-                *a += (spec.action_std * e) as f32;
+                *a += (std[i % NUM_ACTIONS] * e) as f32;
             }
         }
         episodes.clear();

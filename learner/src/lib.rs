@@ -8,6 +8,7 @@
 //!   learning rate, gradient clipping (rsl_rl `algorithms/ppo.py`);
 //! - [`optim`]: Adam with savable state and the global grad-norm clip;
 //! - [`normalizer`]: running observation normalization;
+//! - [`blend`]: weight interpolation of two policy files (`learner blend`);
 //! - [`checkpoint`]: atomic, bit-exact save and resume of the whole learner;
 //! - [`ops`]: fused candle kernels for the hot path (ELU and its backward);
 //! - [`cluster`]: the distributed learner (`learner serve`): actors over zenoh, credits,
@@ -20,6 +21,7 @@
 //! - [`warm_start`]: a fresh learner seeded with a policy file's actor (`init_policy`);
 //! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
 
+pub mod blend;
 pub mod checkpoint;
 pub mod cluster;
 pub mod cluster_config;

@@ -103,6 +103,20 @@ enum Cmd {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// Interpolate two policy files of one training lineage: (1 − alpha)·A + alpha·B,
+    /// normalizers folded into the first layer (`learner::blend`).
+    Blend {
+        /// Policy A (alpha = 0).
+        a: PathBuf,
+        /// Policy B (alpha = 1).
+        b: PathBuf,
+        /// Interpolation weight of B, in [0, 1].
+        #[arg(long)]
+        alpha: f64,
+        /// Output policy file (written atomically).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print the public key (hex) of a policy-signing key file.
     Pubkey {
         /// Key file (64 hex digits).
@@ -319,6 +333,20 @@ fn main() -> Result<()> {
                 outcome.wall_s,
                 last.map_or(f64::NAN, |m| m.mean_return),
                 last.map_or(f64::NAN, |m| m.vx_error)
+            );
+        }
+        Cmd::Blend { a, b, alpha, out } => {
+            let load = |p: &PathBuf| {
+                deploy::policy::PolicyFile::load(p).with_context(|| format!("{}", p.display()))
+            };
+            let p = learner::blend::blend(&load(&a)?, &load(&b)?, alpha)?;
+            p.write_atomic(&out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            eprintln!(
+                "wrote {}: (1 − {alpha})·{} + {alpha}·{}",
+                out.display(),
+                a.display(),
+                b.display()
             );
         }
         Cmd::Local { common, actors } => {

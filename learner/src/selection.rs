@@ -133,7 +133,7 @@ impl SelectionConfig {
             schedule: Vec::new(),
             randomize: false,
             record: false,
-            action_std: 0.0,
+            action_std: Vec::new(),
         }
     }
 

@@ -119,16 +119,48 @@ fn body_height_follows_h_on_the_fly() {
 fn evaluation_is_deterministic() {
     let p = zero(ObsSpace::Minimal);
     let s = EvalSpec {
-        action_std: 0.05,
+        action_std: vec![0.05],
         ..spec(2, 5.0)
     };
     let (a, _) = eval::evaluate(&p, &EnvConfig::default(), &s).expect("eval");
     let (b, _) = eval::evaluate(&p, &EnvConfig::default(), &s).expect("eval");
     assert_eq!(a.vx.to_bits(), b.vx.to_bits());
     assert_eq!(a.period.to_bits(), b.period.to_bits());
-    let other = EvalSpec { seed: 7, ..s };
+    let other = EvalSpec {
+        seed: 7,
+        ..s.clone()
+    };
     let (c, _) = eval::evaluate(&p, &EnvConfig::default(), &other).expect("eval");
     assert_ne!(a.vx.to_bits(), c.vx.to_bits());
+}
+
+#[test]
+fn per_action_noise() {
+    let p = zero(ObsSpace::Minimal);
+    let cfg = EnvConfig::default();
+    let run = |std: Vec<f64>| {
+        eval::evaluate(
+            &p,
+            &cfg,
+            &EvalSpec {
+                action_std: std,
+                ..spec(1, 4.0)
+            },
+        )
+    };
+    let (det, _) = run(Vec::new()).expect("eval");
+    // all-zero stds are the deterministic policy, bit for bit
+    let (zeros, _) = run(vec![0.0; 12]).expect("eval");
+    assert_eq!(det.vx.to_bits(), zeros.vx.to_bits());
+    // noise on the μ outputs only moves the robot differently
+    let mut mu_only = vec![0.0; 12];
+    mu_only[..4].fill(0.2);
+    let (mu, _) = run(mu_only).expect("eval");
+    assert_ne!(det.vx.to_bits(), mu.vx.to_bits());
+    for bad in [vec![0.1; 5], vec![-0.1], vec![f64::NAN; 12]] {
+        let err = run(bad).unwrap_err();
+        assert!(err.to_string().contains("action_std"), "{err}");
+    }
 }
 
 #[test]

@@ -76,9 +76,11 @@ struct Cli {
     /// Start of the measurement window (s).
     #[arg(long = "measure-from", default_value_t = 5.0)]
     measure_from: f64,
-    /// Gaussian noise on the network output (exploration as in training; default 0).
-    #[arg(long = "action-std", default_value_t = 0.0)]
-    action_std: f64,
+    /// Gaussian noise on the network output (exploration as in training; default none):
+    /// one std for every action, or 12 comma-separated (μ ×4, ω ×4, ψ ×4), e.g. a
+    /// training config's `init_noise_std_per_action`.
+    #[arg(long = "action-std", value_delimiter = ',', num_args = 1..)]
+    action_std: Vec<f64>,
     /// Keep the training randomization on.
     #[arg(long)]
     randomize: bool,
@@ -246,7 +248,7 @@ fn main() -> Result<()> {
                 measure_from_s: cli.measure_from,
                 schedule: schedule.clone(),
                 randomize: cli.randomize,
-                action_std: cli.action_std,
+                action_std: cli.action_std.clone(),
                 record: specs.is_empty() && !cli.no_plots,
             });
         }
