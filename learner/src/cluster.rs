@@ -1128,7 +1128,7 @@ fn iteration(
         let c =
             wire_to_chunk(&p.chunk, p.version).map_err(|e| ClusterError::Options(e.to_string()))?;
         let n = c.num_envs;
-        // Behaviour μ and σ of the version that produced the chunk (the batch's lag KL).
+        // Behaviour μ and σ of the version that produced the chunk.
         let (_, mlp, std) =
             bc.ring.iter().find(|r| r.0 == p.version).ok_or_else(|| {
                 ClusterError::Options(format!("no policy {} in the ring", p.version))
@@ -1176,13 +1176,6 @@ fn iteration(
         })?;
     }
     ppo.compute_returns(&mut storage, &bootstrap)?;
-    // The KL-adaptive rate measures this update from the policy it starts at, not from
-    // the (up to `max_policy_lag` versions older) behaviour policies of the chunks.
-    let lag_kl = ppo.refresh_kl_reference(&mut storage)?;
-    tracing::debug!(
-        lag_kl,
-        "KL of the batch's behaviour policies from the current one"
-    );
     let t_up = Instant::now();
     let stats = ppo.update(&storage)?;
     let update_s = t_up.elapsed().as_secs_f64();

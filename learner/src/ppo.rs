@@ -429,31 +429,6 @@ impl Ppo {
         Ok(to_f32_vec(&self.model.action_mean(&x)?.detach())?)
     }
 
-    /// Make the current policy the KL reference of the next [`Self::update`]: overwrite
-    /// the storage's `mu`, `sigma` (which only the KL-adaptive learning rate reads; the
-    /// surrogate's ratio uses the behaviour `log_probs`) with this policy's mean and std
-    /// on the stored observations, and return the mean KL(behaviour ‖ current) they
-    /// replace. The distributed learner trains on chunks collected up to
-    /// `max_policy_lag` versions ago; measured against the behaviour policy, every
-    /// update's KL would start at that lag's KL, and the rule would shrink the learning
-    /// rate until the lag itself fits under `desired_kl` (3.4× lower than in-process in
-    /// the thirteenth session's forward run). rsl_rl measures each update from where it
-    /// starts; with lag 0 (the in-process runner) the two references are the same.
-    pub fn refresh_kl_reference(&self, storage: &mut RolloutStorage) -> Result<f64, PpoError> {
-        let a = self.model.num_actions;
-        let mu = self.action_means(&storage.obs)?;
-        let std = self.model.std_vec()?;
-        let sigma: Vec<f32> = (0..mu.len()).map(|i| std[i % a]).collect();
-        let lag_kl = if mu.is_empty() {
-            0.0
-        } else {
-            kl_mean(&mu, &sigma, &storage.mu, &storage.sigma, a)
-        };
-        storage.mu = mu;
-        storage.sigma = sigma;
-        Ok(lag_kl)
-    }
-
     /// Sample actions for raw observations `[n, obs]` (advances the RNG).
     pub fn act(&mut self, obs: &[f32]) -> Result<ActOutput, PpoError> {
         let x = self.obs_tensor(obs)?;

@@ -59,45 +59,6 @@ fn update_applies_the_rule_per_minibatch() {
     }
 }
 
-/// On a batch collected by an older policy (the distributed learner's lag), the first
-/// minibatch KL is the lag's unless the reference is refreshed to the current policy; then
-/// it is rsl_rl's KL of a policy with itself (12 × ln(1 + 1e-5)).
-#[test]
-fn a_refreshed_reference_measures_the_update_from_where_it_starts() {
-    let mut cfg = PpoConfig::default();
-    cfg.model.actor_hidden_dims = vec![16, 16];
-    cfg.model.critic_hidden_dims = vec![16, 16];
-    cfg.seed = 5;
-    let dev = Device::Cpu;
-    let mut ppo = Ppo::new(toy::OBS_DIM, toy::NUM_ACTIONS, cfg.clone(), &dev).unwrap();
-    let mut env = toy::PointMass::new(16, 5);
-    let mut st = RolloutStorage::new(8, 16, toy::OBS_DIM, toy::NUM_ACTIONS);
-    let fresh = toy::iteration(&mut ppo, &mut env, &mut st).unwrap();
-    let self_kl = toy::NUM_ACTIONS as f64 * (1.0f64 + 1e-5).ln();
-    // collected by this update's policy: the first KL is the self-KL
-    assert!(
-        (fresh.update.kls[0] - self_kl).abs() < 1e-6,
-        "{}",
-        fresh.update.kls[0]
-    );
-    // the same batch one version later, behaviour reference: the lag's KL
-    let stale = ppo.update(&st).unwrap();
-    assert!(
-        stale.kls[0] > self_kl + 1e-4,
-        "stale first KL {}",
-        stale.kls[0]
-    );
-    // refreshed: measured from the current policy again, and the lag KL is returned
-    let lag_kl = ppo.refresh_kl_reference(&mut st).unwrap();
-    assert!(lag_kl > self_kl + 1e-4, "lag KL {lag_kl}");
-    let refreshed = ppo.update(&st).unwrap();
-    assert!(
-        (refreshed.kls[0] - self_kl).abs() < 1e-6,
-        "{}",
-        refreshed.kls[0]
-    );
-}
-
 /// The values of every variable whose name starts with `prefix`, in order.
 fn snapshot(p: &Ppo, prefix: &str) -> Vec<f32> {
     p.model
