@@ -1,7 +1,8 @@
 //! `learner blend`: the ends of the interpolation are the two files' functions, the
-//! normalizer is folded in (a file blended with a re-normalized copy of itself is the same
-//! function — a naive blend of weights and normalizers is not), the result survives a
-//! write and load, and files that do not fit are refused.
+//! normalizer is folded in (blending with a re-normalized copy of B — the same function
+//! spelled with another normalizer — gives the same blend as with B; a naive blend of the
+//! stored weights and normalizers does not), the result survives a write and load, and
+//! files that do not fit are refused.
 
 use deploy::action::NUM_ACTIONS;
 use deploy::obs::ObsSpace;
@@ -14,7 +15,7 @@ fn meta() -> PolicyMeta {
     PolicyMeta::a1(ActionSpace::Cpg, ObsSpace::Full.layout().terms().to_vec())
 }
 
-/// A random network `d → 32 → 16 → 12` with a random normalizer.
+/// A random network `d → hidden… → 12` with a random normalizer.
 fn random_policy(meta: &PolicyMeta, hidden: &[usize], seed: u64) -> PolicyFile {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let d = meta.obs_layout().expect("layout").dim();
