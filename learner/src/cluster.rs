@@ -1219,6 +1219,7 @@ fn iteration(
         action_std: std.iter().map(|s| *s as f64).sum::<f64>() / NUM_ACTIONS as f64,
         value_loss: stats.value_loss,
         surrogate_loss: stats.surrogate_loss,
+        grad_cosine: stats.grad_cosine,
         collect_samples_per_s: 0.0,
         update_samples_per_s: samples / update_s.max(1e-9),
         collect_s: 0.0,

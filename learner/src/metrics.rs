@@ -63,6 +63,9 @@ pub struct IterationMetrics {
     pub value_loss: f64,
     /// Surrogate loss.
     pub surrogate_loss: f64,
+    /// Mean pairwise cosine of the first epoch's minibatch policy gradients
+    /// ([`crate::ppo::UpdateStats::grad_cosine`]; NaN during the value warm-up).
+    pub grad_cosine: f64,
     /// Collection throughput (samples/s).
     pub collect_samples_per_s: f64,
     /// Update throughput (samples/s).
@@ -147,6 +150,7 @@ impl MetricsLog {
                 "mean_return": {"type": "number"},
                 "kl": {"type": "number"},
                 "learning_rate": {"type": "number"},
+                "grad_cosine": {"type": ["number", "null"]},
                 "terms": {"type": "object"}
             }
         });
@@ -194,6 +198,7 @@ impl MetricsLog {
             ("action_std", m.action_std),
             ("value_loss", m.value_loss),
             ("surrogate_loss", m.surrogate_loss),
+            ("grad_cosine", m.grad_cosine),
             ("collect_samples_per_s", m.collect_samples_per_s),
             ("update_samples_per_s", m.update_samples_per_s),
             ("collect_s", m.collect_s),
@@ -304,6 +309,7 @@ pub fn read_csv(path: &Path) -> Result<Vec<IterationMetrics>, MetricsError> {
                 "action_std" => m.action_std = x,
                 "value_loss" => m.value_loss = x,
                 "surrogate_loss" => m.surrogate_loss = x,
+                "grad_cosine" => m.grad_cosine = x,
                 "collect_samples_per_s" => m.collect_samples_per_s = x,
                 "update_samples_per_s" => m.update_samples_per_s = x,
                 "collect_s" => m.collect_s = x,

@@ -254,6 +254,20 @@ impl ActorCritic {
         v
     }
 
+    /// The values of every variable whose name starts with `prefix` (`""`: all), in
+    /// [`Self::named_vars`] order, as one flat vector.
+    pub fn flat_values(&self, prefix: &str) -> Result<Vec<f32>> {
+        let mut out = Vec::new();
+        for (_, v) in self
+            .named_vars()
+            .iter()
+            .filter(|(n, _)| n.starts_with(prefix))
+        {
+            out.extend(to_f32_vec(v.as_tensor())?);
+        }
+        Ok(out)
+    }
+
     /// Action mean `[B, A]` of normalized observation rows `[B, obs]`.
     pub fn action_mean(&self, obs: &Tensor) -> Result<Tensor> {
         let m = if self.num_actor_obs < self.num_obs {

@@ -10,6 +10,24 @@
 //!   1e-2);
 //! - global gradient-norm clip 1.0, then Adam.
 //!
+//! Lagged data (the distributed learner's chunks come from policies up to
+//! `max_policy_lag` versions old): with `proximal_policy = "current"` the update is
+//! decoupled PPO (Hilton et al., "Batch size-invariance for policy optimization", 2022):
+//! the ratio is taken to the policy the update starts at (the *proximal* policy), not to
+//! the behaviour policy, and each sample's advantage is weighted by
+//! `π_prox(a|s) / π_behav(a|s)` (truncated at [`PROXIMAL_WEIGHT_MAX`]), so the clip and
+//! the KL-adaptive rate bound this update's own step and nothing pulls the policy back
+//! towards the older ones. With data from the current policy the two are the same
+//! update.
+//!
+//! Diagnostic: the mean pairwise cosine between the policy gradients (actor and std) of
+//! the first epoch's minibatches, [`UpdateStats::grad_cosine`]. Disjoint minibatches of
+//! one batch agree (≈ 1) when the batch has a direction to climb and not at all (≈ 0)
+//! when the step is sampling noise — which Adam, normalizing every parameter's step,
+//! still takes at full size. Minibatch j's gradient is taken after the steps on
+//! 1…j−1, so at a large rate successive steps that partly undo each other read
+//! negative; it is the batch's signal-to-noise only at small rates.
+//!
 //! Actor and critic share one graph: one loss, one backward pass. Optional running
 //! observation normalization ([`crate::normalizer`]) is frozen during the update and
 //! updated from the batch afterwards. Everything random comes from one seeded ChaCha
@@ -89,6 +107,9 @@ pub struct PpoConfig {
     pub schedule: Schedule,
     /// Desired KL (0.01).
     pub desired_kl: f64,
+    /// The policy the ratio, clip and KL are taken against (`behaviour`, rsl_rl; or
+    /// `current`: decoupled PPO for lagged data, module doc).
+    pub proximal_policy: ProximalPolicy,
     /// A fixed learning rate for the critic (None: the critic shares the actor's
     /// KL-adapted rate, as rsl_rl). The KL rule is about the policy; when small action
     /// stds push it to its floor, a shared rate also stops the value function.
@@ -135,6 +156,7 @@ impl Default for PpoConfig {
             use_clipped_value_loss: true,
             schedule: Schedule::Adaptive,
             desired_kl: 0.01,
+            proximal_policy: ProximalPolicy::Behaviour,
             value_warmup_iterations: 0,
             critic_learning_rate: None,
             lr_min: 1e-5,
@@ -174,6 +196,45 @@ pub fn kl_mean(mu: &[f32], sigma: &[f32], old_mu: &[f32], old_sigma: &[f32], a: 
         s += (sg / so + 1e-5).ln() + (so * so + (mo - m).powi(2)) / (2.0 * sg * sg) - 0.5;
     }
     s / n.max(1) as f64
+}
+
+/// Which policy the PPO ratio, its clip and the KL are taken against (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ProximalPolicy {
+    /// The policy that collected each sample (rsl_rl's PPO).
+    #[default]
+    Behaviour,
+    /// The policy at the start of the update, with importance weights
+    /// `π_prox / π_behav` on the advantages (decoupled PPO).
+    Current,
+}
+
+/// Truncation of the decoupled update's importance weights `π_prox / π_behav` (as
+/// V-trace's ρ̄, but at 2: a lag of one or two versions rarely reaches it; the bound
+/// keeps a rare tail sample from dominating a minibatch).
+pub const PROXIMAL_WEIGHT_MAX: f32 = 2.0;
+
+/// The proximal policy's log-probs, means and stds over a whole storage, and the
+/// truncated importance weights of its samples.
+struct Proximal {
+    log_probs: Vec<f32>,
+    mu: Vec<f32>,
+    sigma: Vec<f32>,
+    weights: Vec<f32>,
+}
+
+impl Proximal {
+    /// Replace a gathered minibatch's behaviour log-probs / μ / σ by the proximal
+    /// policy's and weight its advantages.
+    fn apply(&self, idx: &[usize], mb: &mut Minibatch, a: usize) {
+        for (k, &i) in idx.iter().enumerate() {
+            mb.old_log_probs[k] = self.log_probs[i];
+            mb.advantages[k] *= self.weights[i];
+            mb.old_mu[k * a..(k + 1) * a].copy_from_slice(&self.mu[i * a..(i + 1) * a]);
+            mb.old_sigma[k * a..(k + 1) * a].copy_from_slice(&self.sigma);
+        }
+    }
 }
 
 /// The tensors of one minibatch (normalized observations), any float dtype.
@@ -242,6 +303,45 @@ pub fn ppo_loss(model: &ActorCritic, b: &LossInputs, cfg: &PpoConfig) -> candle_
     })
 }
 
+/// The gradients of `vars` (missing ones as zeros) as one flat vector.
+fn flat_grads(
+    grads: &candle_core::backprop::GradStore,
+    vars: &[candle_core::Var],
+) -> Result<Vec<f32>, PpoError> {
+    let mut out = Vec::new();
+    for v in vars {
+        match grads.get(v.as_tensor()) {
+            Some(g) => out.extend(to_f32_vec(g)?),
+            None => out.extend(std::iter::repeat_n(0.0, v.as_tensor().elem_count())),
+        }
+    }
+    Ok(out)
+}
+
+/// Mean cosine over all pairs of `vectors` (summed in f64); NaN with fewer than two or
+/// when a vector is zero.
+pub fn mean_pairwise_cosine(vectors: &[Vec<f32>]) -> f64 {
+    let dot = |a: &[f32], b: &[f32]| -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| f64::from(*x) * f64::from(*y))
+            .sum()
+    };
+    let norms: Vec<f64> = vectors.iter().map(|v| dot(v, v).sqrt()).collect();
+    let (mut sum, mut pairs) = (0.0, 0usize);
+    for i in 0..vectors.len() {
+        for j in i + 1..vectors.len() {
+            sum += dot(&vectors[i], &vectors[j]) / (norms[i] * norms[j]);
+            pairs += 1;
+        }
+    }
+    if pairs == 0 {
+        f64::NAN
+    } else {
+        sum / pairs as f64
+    }
+}
+
 /// Seconds spent in each phase of an update.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateTiming {
@@ -272,8 +372,15 @@ pub struct UpdateStats {
     pub kls: Vec<f64>,
     /// Gradient norm before clipping.
     pub grad_norm: f64,
+    /// Mean pairwise cosine between the policy gradients (actor and std) of the first
+    /// epoch's minibatches (module doc); NaN during the value warm-up or with one
+    /// minibatch.
+    pub grad_cosine: f64,
     /// Learning rate after the update.
     pub learning_rate: f64,
+    /// Mean importance weight `π_prox / π_behav` after truncation (1 with
+    /// `proximal_policy = "behaviour"` or on data of the current policy).
+    pub proximal_weight: f64,
     /// Phase times.
     pub timing: UpdateTiming,
 }
@@ -504,6 +611,28 @@ impl Ppo {
         })
     }
 
+    /// The current policy's log-probs and means of every sample of `storage`, and the
+    /// truncated weights `π_prox / π_behav` against its stored behaviour log-probs.
+    fn proximal(&self, storage: &RolloutStorage) -> Result<Proximal, PpoError> {
+        let a = self.model.num_actions;
+        let n = storage.batch_size();
+        let mu = self.action_means(&storage.obs)?;
+        let mu_t = Tensor::from_slice(&mu, (n, a), &self.device)?;
+        let act_t = Tensor::from_slice(&storage.actions, (n, a), &self.device)?;
+        let log_probs = to_f32_vec(&self.model.log_prob(&mu_t, &act_t)?.detach())?;
+        let weights = log_probs
+            .iter()
+            .zip(&storage.log_probs)
+            .map(|(p, b)| (p - b).exp().min(PROXIMAL_WEIGHT_MAX))
+            .collect();
+        Ok(Proximal {
+            log_probs,
+            mu,
+            sigma: self.model.std_vec()?,
+            weights,
+        })
+    }
+
     /// One PPO update on a full storage whose returns are computed. Then the normalizer
     /// (if on) absorbs the batch, and the counters advance.
     pub fn update(&mut self, storage: &RolloutStorage) -> Result<UpdateStats, PpoError> {
@@ -514,11 +643,29 @@ impl Ppo {
         let a = self.model.num_actions;
         let mut count = 0usize;
         let warmup = self.iteration < self.cfg.value_warmup_iterations;
-        for _epoch in 0..self.cfg.num_learning_epochs {
+        let policy_vars: Vec<candle_core::Var> = self
+            .model
+            .named_vars()
+            .into_iter()
+            .filter(|(n, _)| !n.starts_with("critic."))
+            .map(|(_, v)| v)
+            .collect();
+        let mut first_epoch_grads: Vec<Vec<f32>> = Vec::new();
+        let proximal = match self.cfg.proximal_policy {
+            ProximalPolicy::Current if !warmup => Some(self.proximal(storage)?),
+            _ => None,
+        };
+        stats.proximal_weight = proximal.as_ref().map_or(1.0, |p| {
+            p.weights.iter().map(|w| f64::from(*w)).sum::<f64>() / p.weights.len().max(1) as f64
+        });
+        for epoch in 0..self.cfg.num_learning_epochs {
             for idx in &batches {
                 let t0 = Instant::now();
                 let mut mb = std::mem::take(&mut self.mb);
                 storage.gather(idx, &mut mb);
+                if let Some(p) = &proximal {
+                    p.apply(idx, &mut mb, a);
+                }
                 self.mb = mb;
                 let inputs = self.minibatch_inputs()?;
                 let t1 = Instant::now();
@@ -540,6 +687,9 @@ impl Ppo {
                 }
                 let t3 = Instant::now();
                 let grads = loss.total.backward()?;
+                if epoch == 0 && !warmup {
+                    first_epoch_grads.push(flat_grads(&grads, &policy_vars)?);
+                }
                 let t4 = Instant::now();
                 let (scale, norm) = self.optimizer.clip_factor(&grads, self.cfg.max_grad_norm)?;
                 self.optimizer.step(&grads, scale)?;
@@ -563,6 +713,7 @@ impl Ppo {
         stats.entropy /= c;
         stats.kl /= c;
         stats.grad_norm /= c;
+        stats.grad_cosine = mean_pairwise_cosine(&first_epoch_grads);
         stats.learning_rate = self.optimizer.lr;
         if let Some(n) = &mut self.normalizer {
             n.update(&storage.obs);

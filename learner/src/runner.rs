@@ -438,6 +438,7 @@ impl Runner {
             action_std: std.iter().map(|s| *s as f64).sum::<f64>() / NUM_ACTIONS as f64,
             value_loss: stats.value_loss,
             surrogate_loss: stats.surrogate_loss,
+            grad_cosine: stats.grad_cosine,
             collect_samples_per_s: samples / collect_s,
             update_samples_per_s: samples / update_s,
             collect_s,

@@ -193,13 +193,13 @@ pub struct IterationStats {
     pub update: UpdateStats,
 }
 
-/// Collect `storage.num_steps` steps from `env` with the current policy, compute
-/// returns and run one PPO update.
-pub fn iteration(
+/// Collect `storage.num_steps` steps from `env` with the current policy and compute the
+/// returns and advantages (no update).
+pub fn collect(
     ppo: &mut Ppo,
     env: &mut PointMass,
     storage: &mut RolloutStorage,
-) -> Result<IterationStats, PpoError> {
+) -> Result<(), PpoError> {
     let n = env.len();
     let mut obs = vec![0.0f32; n * OBS_DIM];
     let mut rewards = vec![0.0f32; n];
@@ -232,6 +232,17 @@ pub fn iteration(
     }
     env.observe(&mut obs);
     ppo.compute_returns(storage, &obs)?;
+    Ok(())
+}
+
+/// Collect `storage.num_steps` steps from `env` with the current policy, compute
+/// returns and run one PPO update.
+pub fn iteration(
+    ppo: &mut Ppo,
+    env: &mut PointMass,
+    storage: &mut RolloutStorage,
+) -> Result<IterationStats, PpoError> {
+    collect(ppo, env, storage)?;
     let update = ppo.update(storage)?;
     let fin = env.take_finished();
     let mean = if fin.is_empty() {

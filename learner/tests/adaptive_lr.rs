@@ -61,18 +61,7 @@ fn update_applies_the_rule_per_minibatch() {
 
 /// The values of every variable whose name starts with `prefix`, in order.
 fn snapshot(p: &Ppo, prefix: &str) -> Vec<f32> {
-    p.model
-        .named_vars()
-        .iter()
-        .filter(|(n, _)| n.starts_with(prefix))
-        .flat_map(|(_, v)| {
-            v.as_tensor()
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-        })
-        .collect()
+    p.model.flat_values(prefix).unwrap()
 }
 
 /// During the value warm-up only the critic moves; the lr is not adapted; afterwards the
