@@ -536,6 +536,16 @@ impl Ppo {
         Ok(to_f32_vec(&self.model.action_mean(&x)?.detach())?)
     }
 
+    /// Σ log-probs `[n]` of `actions` `[n, A]` under means `mu` `[n, A]` and the current
+    /// std.
+    fn log_probs(&self, mu: &[f32], actions: &[f32]) -> Result<Vec<f32>, PpoError> {
+        let a = self.model.num_actions;
+        let n = mu.len() / a;
+        let mu_t = Tensor::from_slice(mu, (n, a), &self.device)?;
+        let act_t = Tensor::from_slice(actions, (n, a), &self.device)?;
+        Ok(to_f32_vec(&self.model.log_prob(&mu_t, &act_t)?.detach())?)
+    }
+
     /// Sample actions for raw observations `[n, obs]` (advances the RNG).
     pub fn act(&mut self, obs: &[f32]) -> Result<ActOutput, PpoError> {
         let x = self.obs_tensor(obs)?;
@@ -548,9 +558,7 @@ impl Ppo {
             let e: f32 = StandardNormal.sample(&mut self.rng);
             actions.push(m + std[i % a] * e);
         }
-        let mu_t = Tensor::from_slice(&mu, (n, a), &self.device)?;
-        let act_t = Tensor::from_slice(&actions, (n, a), &self.device)?;
-        let log_probs = to_f32_vec(&self.model.log_prob(&mu_t, &act_t)?.detach())?;
+        let log_probs = self.log_probs(&mu, &actions)?;
         let values = to_f32_vec(&self.model.evaluate(&x)?.detach())?;
         let sigma = (0..n * a).map(|i| std[i % a]).collect();
         Ok(ActOutput {
@@ -614,12 +622,8 @@ impl Ppo {
     /// The current policy's log-probs and means of every sample of `storage`, and the
     /// truncated weights `π_prox / π_behav` against its stored behaviour log-probs.
     fn proximal(&self, storage: &RolloutStorage) -> Result<Proximal, PpoError> {
-        let a = self.model.num_actions;
-        let n = storage.batch_size();
         let mu = self.action_means(&storage.obs)?;
-        let mu_t = Tensor::from_slice(&mu, (n, a), &self.device)?;
-        let act_t = Tensor::from_slice(&storage.actions, (n, a), &self.device)?;
-        let log_probs = to_f32_vec(&self.model.log_prob(&mu_t, &act_t)?.detach())?;
+        let log_probs = self.log_probs(&mu, &storage.actions)?;
         let weights = log_probs
             .iter()
             .zip(&storage.log_probs)
