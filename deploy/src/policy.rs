@@ -879,7 +879,16 @@ pub struct Mlp {
     obs_clip: f32,
     x: Vec<f32>,
     y: Vec<f32>,
+    /// `width` (the widest layer).
+    width: usize,
+    /// [`BLOCK`] × `width` activations of the batched path.
+    xb: Vec<f32>,
+    yb: Vec<f32>,
 }
+
+/// Observations evaluated together by [`Mlp::act_batch_rows`]: one pass over each weight
+/// row serves all of them (the weights, 0.8 MB for [512, 256, 128], do not fit in L2).
+const BLOCK: usize = 4;
 
 impl Mlp {
     /// Build from a validated policy (validates again; buffers are allocated here).
@@ -908,6 +917,9 @@ impl Mlp {
             obs_clip: p.meta.obs_clip,
             x: vec![0.0; width],
             y: vec![0.0; width],
+            width,
+            xb: vec![0.0; BLOCK * width],
+            yb: vec![0.0; BLOCK * width],
         })
     }
 
@@ -919,6 +931,11 @@ impl Mlp {
     /// Action mean for one observation. Panics if `obs.len() != obs_dim()`.
     pub fn act(&mut self, obs: &[f32], out: &mut [f32; NUM_ACTIONS]) {
         assert_eq!(obs.len(), self.obs_dim(), "observation length");
+        self.act_impl(obs, out)
+    }
+
+    #[inline(always)]
+    fn act_impl(&mut self, obs: &[f32], out: &mut [f32; NUM_ACTIONS]) {
         let c = self.obs_clip;
         for (((x, o), m), s) in self.x.iter_mut().zip(obs).zip(&self.mean).zip(&self.std) {
             *x = ((o - m) / s).clamp(-c, c);
@@ -945,17 +962,122 @@ impl Mlp {
     /// [`Self::act_batch`] for rows of `row ≥ obs_dim` values of which the policy reads
     /// the first `obs_dim` (an asymmetric actor-critic's rows carry the critic-only
     /// terms after the policy's). Panics on wrong lengths.
+    ///
+    /// The actors' hot path: observations go through the network [`BLOCK`] at a time,
+    /// each weight row read once for the block, and on a CPU with AVX2 the loops run in a
+    /// copy compiled for it (the workspace targets baseline x86-64). Every output is
+    /// bit-identical to [`Self::act`] on its row — same operations in the same order, no
+    /// contraction into FMA — so what an actor samples around is what the robot runs.
     pub fn act_batch_rows(&mut self, obs: &[f32], n: usize, row: usize, out: &mut [f32]) {
         let d = self.obs_dim();
         assert!(row >= d, "row width {row} < policy obs dim {d}");
         assert_eq!(obs.len(), n * row, "observation batch length");
         assert_eq!(out.len(), n * NUM_ACTIONS, "action batch length");
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            return unsafe { self.act_batch_rows_avx2(obs, row, out) };
+        }
+        self.act_batch_rows_impl(obs, row, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn act_batch_rows_avx2(&mut self, obs: &[f32], row: usize, out: &mut [f32]) {
+        self.act_batch_rows_impl(obs, row, out)
+    }
+
+    #[inline(always)]
+    fn act_batch_rows_impl(&mut self, obs: &[f32], row: usize, out: &mut [f32]) {
+        let d = self.obs_dim();
+        let full = obs.len() / (row * BLOCK);
+        let (ob, orest) = obs.split_at(full * row * BLOCK);
+        let (db, drest) = out.split_at_mut(full * BLOCK * NUM_ACTIONS);
+        for (o, dst) in ob
+            .chunks_exact(row * BLOCK)
+            .zip(db.chunks_exact_mut(BLOCK * NUM_ACTIONS))
+        {
+            self.act_block(o, row, dst);
+        }
         let mut a = [0.0f32; NUM_ACTIONS];
-        for (o, dst) in obs.chunks_exact(row).zip(out.chunks_exact_mut(NUM_ACTIONS)) {
-            self.act(&o[..d], &mut a);
+        for (o, dst) in orest
+            .chunks_exact(row)
+            .zip(drest.chunks_exact_mut(NUM_ACTIONS))
+        {
+            self.act_impl(&o[..d], &mut a);
             dst.copy_from_slice(&a);
         }
     }
+
+    /// [`BLOCK`] observations (rows of `row` values) → `out` (`BLOCK × 12`), each exactly
+    /// as [`Self::act`] computes it.
+    #[inline(always)]
+    fn act_block(&mut self, obs: &[f32], row: usize, out: &mut [f32]) {
+        let (d, w, c) = (self.obs_dim(), self.width, self.obs_clip);
+        for (o, x) in obs.chunks_exact(row).zip(self.xb.chunks_exact_mut(w)) {
+            for (((x, o), m), s) in x[..d]
+                .iter_mut()
+                .zip(&o[..d])
+                .zip(&self.mean)
+                .zip(&self.std)
+            {
+                *x = ((o - m) / s).clamp(-c, c);
+            }
+        }
+        let last = self.layers.len() - 1;
+        for (k, l) in self.layers.iter().enumerate() {
+            let xs: [&[f32]; BLOCK] = std::array::from_fn(|b| &self.xb[b * w..b * w + l.n_in]);
+            for (j, (wr, bias)) in l.w.chunks_exact(l.n_in).zip(&l.b).enumerate() {
+                let v = dot_block(wr, &xs);
+                for (b, v) in v.iter().enumerate() {
+                    let v = v + bias;
+                    self.yb[b * w + j] = if k == last { v } else { elu(v) };
+                }
+            }
+            std::mem::swap(&mut self.xb, &mut self.yb);
+        }
+        for (b, dst) in out.chunks_exact_mut(NUM_ACTIONS).enumerate() {
+            dst.copy_from_slice(&self.xb[b * w..b * w + NUM_ACTIONS]);
+        }
+    }
+}
+
+/// [`dot`] of one weight row with [`BLOCK`] vectors: per vector the same 16-accumulator
+/// sums in the same order, so each result is bit-identical to `dot(a, x[b])`.
+#[inline(always)]
+fn dot_block(a: &[f32], x: &[&[f32]; BLOCK]) -> [f32; BLOCK] {
+    const L: usize = 16;
+    let m = a.len() - a.len() % L;
+    let (ac, ar) = a.split_at(m);
+    let [x0, x1, x2, x3] = *x;
+    let (mut s0, mut s1, mut s2, mut s3) = ([0.0f32; L], [0.0f32; L], [0.0f32; L], [0.0f32; L]);
+    for ((((av, v0), v1), v2), v3) in ac
+        .chunks_exact(L)
+        .zip(x0.chunks_exact(L))
+        .zip(x1.chunks_exact(L))
+        .zip(x2.chunks_exact(L))
+        .zip(x3.chunks_exact(L))
+    {
+        for i in 0..L {
+            s0[i] += av[i] * v0[i];
+            s1[i] += av[i] * v1[i];
+            s2[i] += av[i] * v2[i];
+            s3[i] += av[i] * v3[i];
+        }
+    }
+    let finish = |acc: [f32; L], x: &[f32]| {
+        let mut s: f32 = acc.iter().sum();
+        for (y, x) in ar.iter().zip(&x[m..]) {
+            s += y * x;
+        }
+        s
+    };
+    [
+        finish(s0, x0),
+        finish(s1, x1),
+        finish(s2, x2),
+        finish(s3, x3),
+    ]
 }
 
 /// Dot product with 16 independent accumulators so the compiler vectorizes it.

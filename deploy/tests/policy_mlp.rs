@@ -84,17 +84,30 @@ fn matches_reference_forward() {
 
 #[test]
 fn batch_equals_single() {
+    // The batched path (blocks of 4, AVX2 where the CPU has it) is bit-identical to `act`
+    // row by row: for widths that are and are not multiples of its 16 lanes, and for
+    // batch sizes with and without a remainder block.
     let mut rng = ChaCha8Rng::seed_from_u64(12);
-    let p = policy(&mut rng, &[64, 32]);
-    let mut mlp = Mlp::new(&p).unwrap();
-    let n = 9;
-    let obs: Vec<f32> = (0..n * 80).map(|_| rng.random_range(-3.0..3.0)).collect();
-    let mut out = vec![0.0f32; n * 12];
-    mlp.act_batch(&obs, n, &mut out);
-    for i in 0..n {
-        let mut a = [0.0f32; 12];
-        mlp.act(&obs[i * 80..(i + 1) * 80], &mut a);
-        assert_eq!(&out[i * 12..(i + 1) * 12], &a[..]);
+    for (hidden, n) in [
+        (&[64usize, 32][..], 9usize),
+        (&[37, 21][..], 4),
+        (&[512, 256, 128][..], 11),
+    ] {
+        let p = policy(&mut rng, hidden);
+        let mut mlp = Mlp::new(&p).unwrap();
+        let obs: Vec<f32> = (0..n * 80).map(|_| rng.random_range(-3.0..3.0)).collect();
+        let mut out = vec![0.0f32; n * 12];
+        mlp.act_batch(&obs, n, &mut out);
+        for i in 0..n {
+            let mut a = [0.0f32; 12];
+            mlp.act(&obs[i * 80..(i + 1) * 80], &mut a);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&out[i * 12..(i + 1) * 12]),
+                bits(&a),
+                "{hidden:?} row {i}"
+            );
+        }
     }
 }
 

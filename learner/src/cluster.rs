@@ -1013,8 +1013,11 @@ fn save(ppo: &Ppo, cfg: &TrainConfig, out: &Path, bc: &Broadcaster) -> Result<()
         ppo,
         serde_json::json!({"config": cfg, "mode": "cluster"}),
     )?;
-    ppo.export_policy(bc.meta.clone())?
-        .write_atomic(out.join("policy_latest.safetensors"))?;
+    let policy = ppo.export_policy(bc.meta.clone())?;
+    policy.write_atomic(out.join("policy_latest.safetensors"))?;
+    if cfg.keep_snapshots {
+        crate::runner::write_snapshot(&policy, out, ppo.iteration)?;
+    }
     Ok(())
 }
 

@@ -11,6 +11,7 @@
 //! - [`blend`]: weight interpolation of two policy files (`learner blend`);
 //! - [`checkpoint`]: atomic, bit-exact save and resume of the whole learner;
 //! - [`ops`]: fused candle kernels for the hot path (ELU and its backward);
+//! - [`alloc`]: keep freed memory mapped (glibc `mallopt`) so updates do not page-fault;
 //! - [`cluster`]: the distributed learner (`learner serve`): actors over zenoh, credits,
 //!   staleness, liveliness, signed policy broadcast;
 //! - [`cluster_config`]: `configs/cluster/cluster.toml`, the multi-machine launch file;
@@ -21,6 +22,7 @@
 //! - [`warm_start`]: a fresh learner seeded with a policy file's actor (`init_policy`);
 //! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
 
+pub mod alloc;
 pub mod blend;
 pub mod checkpoint;
 pub mod cluster;

@@ -276,6 +276,8 @@ fn report(o: &learner::cluster::ServeOutcome) {
 }
 
 fn main() -> Result<()> {
+    // PPO updates reuse MB-sized buffers: keep them mapped (learner::alloc).
+    learner::alloc::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),

@@ -28,12 +28,31 @@ use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 static FUSED: AtomicBool = AtomicBool::new(true);
+static SIMD: AtomicBool = AtomicBool::new(true);
 /// Elements per rayon task.
 const CHUNK: usize = 1 << 15;
 
 /// Use the fused CPU op (default true).
 pub fn set_fused(on: bool) {
     FUSED.store(on, Ordering::Relaxed);
+}
+
+/// Let the element-wise loops use AVX2 + FMA when the CPU has them (default true;
+/// benchmarks and the bit-identity test switch it off).
+pub fn set_simd(on: bool) {
+    SIMD.store(on, Ordering::Relaxed);
+}
+
+/// Whether the element-wise loops run with AVX2 + FMA on this CPU.
+pub fn simd_in_use() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        simd::avx2()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Whether the fused CPU op is in use.
@@ -115,19 +134,24 @@ fn rows_per_task(n: usize) -> usize {
 /// `z[r, j] = act(z[r, j] + b[j])` in place, parallel over row blocks.
 fn bias_act_in_place<T: Float>(z: &mut [T], b: &[T], elu: bool) {
     let n = b.len();
-    z.par_chunks_mut(rows_per_task(n) * n).for_each(|c| {
-        for row in c.chunks_exact_mut(n) {
-            if elu {
-                for (o, b) in row.iter_mut().zip(b) {
-                    *o = (*o + *b).elu();
-                }
-            } else {
-                for (o, b) in row.iter_mut().zip(b) {
-                    *o = *o + *b;
-                }
+    z.par_chunks_mut(rows_per_task(n) * n)
+        .for_each(|c| simd::bias_act_rows(c, b, elu));
+}
+
+/// The row loop of [`bias_act_in_place`] (compiled twice, see [`simd`]).
+#[inline(always)]
+fn bias_act_rows<T: Float>(c: &mut [T], b: &[T], elu: bool) {
+    for row in c.chunks_exact_mut(b.len()) {
+        if elu {
+            for (o, b) in row.iter_mut().zip(b) {
+                *o = (*o + *b).elu();
+            }
+        } else {
+            for (o, b) in row.iter_mut().zip(b) {
+                *o = *o + *b;
             }
         }
-    });
+    }
 }
 
 #[inline(always)]
@@ -150,17 +174,7 @@ fn dz_db<T: Float>(g: &[T], y: &[T], n: usize, elu: bool) -> Vec<T> {
         .zip(g.par_chunks(step).zip(y.par_chunks(step)))
         .map(|(o, (g, y))| {
             let mut acc = vec![T::ZERO; n];
-            for ((o, g), y) in o
-                .chunks_exact_mut(n)
-                .zip(g.chunks_exact(n))
-                .zip(y.chunks_exact(n))
-            {
-                for (((o, g), y), a) in o.iter_mut().zip(g).zip(y).zip(acc.iter_mut()) {
-                    let d = if elu { elu_grad(*g, *y) } else { *g };
-                    *o = d;
-                    *a = *a + d;
-                }
-            }
+            simd::dz_db_rows(o, g, y, &mut acc, elu);
             acc
         })
         .collect();
@@ -170,6 +184,77 @@ fn dz_db<T: Float>(g: &[T], y: &[T], n: usize, elu: bool) -> Vec<T> {
         }
     }
     out
+}
+
+/// The row loop of [`dz_db`] over one block: `o = dz`, `acc += Σ_rows dz` (compiled twice,
+/// see [`simd`]). Indexed over equal-length row slices so that the loop vectorizes (a
+/// four-way `zip` did not: 17 % of an update's time went here, `perf`).
+#[inline(always)]
+fn dz_db_rows<T: Float>(o: &mut [T], g: &[T], y: &[T], acc: &mut [T], elu: bool) {
+    let n = acc.len();
+    for ((o, g), y) in o
+        .chunks_exact_mut(n)
+        .zip(g.chunks_exact(n))
+        .zip(y.chunks_exact(n))
+    {
+        let (o, g, y) = (&mut o[..n], &g[..n], &y[..n]);
+        for j in 0..n {
+            let d = if elu { elu_grad(g[j], y[j]) } else { g[j] };
+            o[j] = d;
+            acc[j] = acc[j] + d;
+        }
+    }
+}
+
+/// Runtime CPU dispatch for the element-wise loops. The workspace is built for the
+/// baseline x86-64 (SSE2) so that one binary runs on any robot or actor machine; gemm
+/// picks its AVX2/FMA kernels at run time, and so do these loops: on a CPU with AVX2 and
+/// FMA each loop runs in a copy compiled with those features (8-wide vectors instead of
+/// 4; the `#[inline(always)]` loop bodies are inlined into the copies). No floating-point
+/// contraction happens in either build (Rust never fuses `a * b + c` by itself), so both
+/// give bit-identical results (`learner/tests/ops_simd.rs`).
+mod simd {
+    use super::Float;
+
+    /// Whether the CPU has AVX2 and FMA (and the dispatch is not switched off).
+    #[cfg(target_arch = "x86_64")]
+    pub(super) fn avx2() -> bool {
+        std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+            && super::SIMD.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// [`super::bias_act_rows`], dispatched.
+    pub(super) fn bias_act_rows<T: Float>(c: &mut [T], b: &[T], elu: bool) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked by `avx2`).
+            return unsafe { bias_act_rows_avx2(c, b, elu) };
+        }
+        super::bias_act_rows(c, b, elu)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn bias_act_rows_avx2<T: Float>(c: &mut [T], b: &[T], elu: bool) {
+        super::bias_act_rows(c, b, elu)
+    }
+
+    /// [`super::dz_db_rows`], dispatched.
+    pub(super) fn dz_db_rows<T: Float>(o: &mut [T], g: &[T], y: &[T], acc: &mut [T], elu: bool) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked by `avx2`).
+            return unsafe { dz_db_rows_avx2(o, g, y, acc, elu) };
+        }
+        super::dz_db_rows(o, g, y, acc, elu)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn dz_db_rows_avx2<T: Float>(o: &mut [T], g: &[T], y: &[T], acc: &mut [T], elu: bool) {
+        super::dz_db_rows(o, g, y, acc, elu)
+    }
 }
 
 /// One dense layer as a single graph node.

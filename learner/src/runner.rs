@@ -87,6 +87,10 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Checkpoint and policy export period (iterations).
     pub save_interval: u64,
+    /// Also keep every exported policy as `snapshots/policy_<iteration>.safetensors`
+    /// (rsl_rl's `model_<it>.pt`), so snapshots along a run can be evaluated afterwards
+    /// (default false: only `policy_latest.safetensors`, overwritten).
+    pub keep_snapshots: bool,
     /// Start episodes at random lengths (rsl_rl `init_at_random_ep_len`).
     pub stagger_episodes: bool,
     /// Start the actor from this policy file (path relative to the working directory;
@@ -118,6 +122,7 @@ impl Default for TrainConfig {
             max_minutes: 0.0,
             seed: 1,
             save_interval: 25,
+            keep_snapshots: false,
             stagger_episodes: true,
             init_policy: None,
             init_policy_prior_samples: None,
@@ -453,8 +458,11 @@ impl Runner {
             &self.ppo,
             serde_json::json!({"config": self.cfg}),
         )?;
-        self.export()?
-            .write_atomic(self.out.join("policy_latest.safetensors"))?;
+        let policy = self.export()?;
+        policy.write_atomic(self.out.join("policy_latest.safetensors"))?;
+        if self.cfg.keep_snapshots {
+            write_snapshot(&policy, &self.out, self.ppo.iteration)?;
+        }
         Ok(())
     }
 
@@ -543,4 +551,18 @@ impl Runner {
             wall_s: started.elapsed().as_secs_f64(),
         })
     }
+}
+
+/// Write `policy` as `<out>/snapshots/policy_<iteration, 6 digits>.safetensors`
+/// (atomically; `keep_snapshots`). Returns the path.
+pub fn write_snapshot(
+    policy: &PolicyFile,
+    out: &Path,
+    iteration: u64,
+) -> Result<PathBuf, PolicyError> {
+    let dir = out.join("snapshots");
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join(format!("policy_{iteration:06}.safetensors"));
+    policy.write_atomic(&path)?;
+    Ok(path)
 }

@@ -92,3 +92,35 @@ fn trains_writes_and_resumes() {
     assert!(TrainConfig::from_toml_str("num_env = 3\n").is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn keeps_policy_snapshots() {
+    let dir = std::env::temp_dir().join(format!("cpgrl-runner-snap-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut cfg = tiny(&dir);
+    cfg.max_iterations = 4;
+    cfg.save_interval = 2;
+    cfg.keep_snapshots = true;
+    let mut r = Runner::new(cfg, false).unwrap();
+    r.train(false).unwrap();
+    let mut names: Vec<String> = std::fs::read_dir(dir.join("snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    // Iterations 2 and 4 (save_interval) — the final save at 4 rewrites the same file.
+    assert_eq!(
+        names,
+        ["policy_000002.safetensors", "policy_000004.safetensors"]
+    );
+    let p2 =
+        deploy::policy::PolicyFile::load(dir.join("snapshots/policy_000002.safetensors")).unwrap();
+    let p4 =
+        deploy::policy::PolicyFile::load(dir.join("snapshots/policy_000004.safetensors")).unwrap();
+    assert_eq!((p2.meta.policy_version, p4.meta.policy_version), (2, 4));
+    let last = deploy::policy::PolicyFile::load(dir.join("policy.safetensors")).unwrap();
+    assert_eq!(p4.to_bytes().unwrap(), last.to_bytes().unwrap());
+    // Off by default.
+    assert!(!TrainConfig::default().keep_snapshots);
+    let _ = std::fs::remove_dir_all(&dir);
+}

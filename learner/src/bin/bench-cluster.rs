@@ -131,6 +131,8 @@ fn one(actors: u32, iterations: u64, config: &str) -> Result<serde_json::Value> 
 }
 
 fn main() -> Result<()> {
+    // PPO updates reuse MB-sized buffers: keep them mapped (learner::alloc).
+    learner::alloc::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),

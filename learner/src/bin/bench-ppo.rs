@@ -1,8 +1,12 @@
 //! Benchmark of one PPO update at the paper's size: 98 304 samples (4096 envs × 24
 //! steps), 5 epochs × 4 minibatches of 24 576, obs dim 80 (obs_full), 12 actions,
-//! [512, 256, 128] actor and critic. Prints ONE JSON line: per-rep times, the median,
-//! the ratio against PyTorch's 7.9 s on 2 threads, and the phase breakdown of the
-//! median rep. `--plain` uses candle's own ELU instead of the fused kernel.
+//! [512, 256, 128] actor and critic (`--samples 12288`: the CPU recipe's update, 4 × 3 072).
+//! Prints ONE JSON line: per-rep times, the median, the ratio against PyTorch's 7.9 s on
+//! 2 threads, and the phase breakdown of the median rep. In the same process it first
+//! times the baselines — the element-wise loops without AVX2 (`ops::set_simd(false)`),
+//! then with it, both on glibc's default malloc — and then with freed memory kept
+//! (`learner::alloc`, what the learner binaries run), and reports the ratios.
+//! `--plain` uses candle's own ELU instead of the fused kernel.
 
 use anyhow::Result;
 use candle_core::Device;
@@ -172,13 +176,24 @@ fn main() -> Result<()> {
     }
     ppo.compute_returns(&mut st, &obs)?;
 
-    let mut runs: Vec<UpdateStats> = Vec::new();
-    for _ in 0..args.reps {
-        runs.push(ppo.update(&st)?);
-    }
-    let mut order: Vec<usize> = (0..runs.len()).collect();
-    order.sort_by(|a, b| runs[*a].timing.total_s.total_cmp(&runs[*b].timing.total_s));
-    let med = &runs[order[order.len() / 2]];
+    // Baselines first (glibc's default malloc cannot be restored once changed).
+    let time_variant = |ppo: &mut Ppo| -> Result<(Vec<UpdateStats>, UpdateStats)> {
+        let mut runs: Vec<UpdateStats> = Vec::new();
+        for _ in 0..args.reps {
+            runs.push(ppo.update(&st)?);
+        }
+        let mut order: Vec<usize> = (0..runs.len()).collect();
+        order.sort_by(|a, b| runs[*a].timing.total_s.total_cmp(&runs[*b].timing.total_s));
+        let med = runs[order[order.len() / 2]].clone();
+        Ok((runs, med))
+    };
+    learner::ops::set_simd(false);
+    let (_, base) = time_variant(&mut ppo)?;
+    learner::ops::set_simd(true);
+    let simd = learner::ops::simd_in_use();
+    let (_, simd_only) = time_variant(&mut ppo)?;
+    let kept = learner::alloc::keep_freed_memory();
+    let (runs, med) = time_variant(&mut ppo)?;
     let t = med.timing;
     let n_mb = (args.epochs * args.minibatches) as f64;
     let line = serde_json::json!({
@@ -197,6 +212,12 @@ fn main() -> Result<()> {
         "times_s": runs.iter().map(|r| r.timing.total_s).collect::<Vec<_>>(),
         "median_s": t.total_s,
         "ratio_vs_pytorch_7.9s": t.total_s / PYTORCH_S,
+        "baseline_no_simd_default_malloc_s": base.timing.total_s,
+        "simd_default_malloc_s": simd_only.timing.total_s,
+        "simd_avx2": simd,
+        "freed_memory_kept": kept,
+        "ratio_vs_baseline": t.total_s / base.timing.total_s,
+        "ratio_simd_only_vs_baseline": simd_only.timing.total_s / base.timing.total_s,
         "median_breakdown_s": {
             "gather": t.gather_s,
             "forward": t.forward_s,

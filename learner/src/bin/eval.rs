@@ -151,6 +151,8 @@ fn parse_change(s: &str) -> Result<Change> {
 }
 
 fn main() -> Result<()> {
+    // PPO updates reuse MB-sized buffers: keep them mapped (learner::alloc).
+    learner::alloc::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
