@@ -303,7 +303,6 @@ impl RewardConfig {
                 terms[3] = -w.lin_vel_z * lin_vel_z(s) * dt;
                 terms[4] = -w.ang_vel_xy * ang_vel_xy(s) * dt;
                 terms[5] = -w.work * work(s) * dt;
-                terms[..6].iter().sum()
             }
             RewardConfig::Special(w) => {
                 terms[0] = w.track_lin_vel_xy * track_lin_vel_xy(s, w.sigma) * dt;
@@ -318,14 +317,65 @@ impl RewardConfig {
                 terms[9] = w.dof_pos_limits * dof_pos_limits(s) * dt;
                 terms[10] = w.orientation * orientation(s) * dt;
                 terms[11] = w.base_height * base_height(s, w.base_height_target) * dt;
-                let total: f64 = terms.iter().sum();
-                if w.only_positive {
-                    total.max(0.0)
-                } else {
-                    total
-                }
             }
         }
+        self.total(terms)
+    }
+
+    /// The reward of weighted terms: their sum (clipped at 0 for the special reward when
+    /// configured) — what [`RewardConfig::compute`] returns.
+    pub fn total(&self, terms: &[f64; MAX_TERMS]) -> f64 {
+        let sum: f64 = terms[..self.term_names().len()].iter().sum();
+        match self {
+            RewardConfig::Special(w) if w.only_positive => sum.max(0.0),
+            _ => sum,
+        }
+    }
+
+    /// Score the velocity-tracking terms of `terms` again against another command
+    /// `reference` (the other terms do not read the command) and return the new
+    /// [`RewardConfig::total`]. With `reference` = the command the terms were computed
+    /// for, `terms` is unchanged. `eval --reward-command` uses this to ask what the
+    /// reward would pay for a gait if it had been asked for `reference`.
+    pub fn retrack(
+        &self,
+        reference: [f64; 3],
+        lin_vel: [f64; 3],
+        ang_vel: [f64; 3],
+        dt: f64,
+        terms: &mut [f64; MAX_TERMS],
+    ) -> f64 {
+        const Z: [f64; NUM_JOINTS] = [0.0; NUM_JOINTS];
+        const A: [f32; 12] = [0.0; 12];
+        let s = RewardInput {
+            command: reference,
+            lin_vel,
+            ang_vel,
+            projected_gravity: [0.0, 0.0, -1.0],
+            base_height: 0.0,
+            torque: &Z,
+            joint_vel: &Z,
+            prev_joint_vel: &Z,
+            joint_pos: &Z,
+            action: &A,
+            prev_action: &A,
+            collisions: 0,
+            first_contact: [false; NUM_LEGS],
+            air_time: [0.0; NUM_LEGS],
+            dt,
+        };
+        match self {
+            RewardConfig::Paper(w) => {
+                terms[0] = w.track_lin_vel_x * track_lin_vel_x(&s, w.sigma) * dt;
+                terms[1] = w.track_lin_vel_y * track_lin_vel_y(&s, w.sigma) * dt;
+                terms[2] = w.track_ang_vel_z * track_ang_vel_z(&s, w.sigma) * dt;
+            }
+            RewardConfig::Special(w) => {
+                terms[0] = w.track_lin_vel_xy * track_lin_vel_xy(&s, w.sigma) * dt;
+                terms[1] = w.track_ang_vel_z * track_ang_vel_z(&s, w.sigma) * dt;
+            }
+        }
+        self.total(terms)
     }
 }
 
@@ -438,5 +488,48 @@ mod tests {
             RewardConfig::Special(SpecialReward::default()).compute(&bad, &mut t),
             0.0
         );
+    }
+
+    #[test]
+    fn retrack_rescores_only_the_tracking_terms() {
+        let torque = [3.0; 12];
+        let qd = [1.0; 12];
+        let qd_prev = [0.5; 12];
+        let q = deploy::model::NOMINAL_JOINT_POS;
+        let (a, ap) = ([0.2f32; 12], [0.0f32; 12]);
+        let s = input(&torque, &qd, &qd_prev, &q, &a, &ap);
+        for cfg in [
+            RewardConfig::Paper(PaperReward::default()),
+            RewardConfig::Special(SpecialReward {
+                only_positive: false,
+                ..SpecialReward::default()
+            }),
+        ] {
+            let mut t = [0.0; MAX_TERMS];
+            let total = cfg.compute(&s, &mut t);
+            // Against the command the terms were computed for: nothing changes.
+            let mut same = t;
+            let again = cfg.retrack(s.command, s.lin_vel, s.ang_vel, s.dt, &mut same);
+            assert_eq!(same, t);
+            assert!((again - total).abs() < 1e-15);
+            // Against the velocity itself: every tracking kernel is 1, penalties kept.
+            let mut exact = t;
+            let at_v = [s.lin_vel[0], s.lin_vel[1], s.ang_vel[2]];
+            let r = cfg.retrack(at_v, s.lin_vel, s.ang_vel, s.dt, &mut exact);
+            let n_track = match cfg {
+                RewardConfig::Paper(_) => 3,
+                RewardConfig::Special(_) => 2,
+            };
+            assert_eq!(exact[n_track..], t[n_track..]);
+            assert!(exact[0] > t[0] && exact[1] > t[1]);
+            let want_track: f64 = match cfg {
+                RewardConfig::Paper(w) => {
+                    (w.track_lin_vel_x + w.track_lin_vel_y + w.track_ang_vel_z) * s.dt
+                }
+                RewardConfig::Special(w) => (w.track_lin_vel_xy + w.track_ang_vel_z) * s.dt,
+            };
+            let penalties: f64 = t[n_track..].iter().sum();
+            assert!((r - (want_track + penalties)).abs() < 1e-15);
+        }
     }
 }

@@ -15,6 +15,7 @@
 use actor::config::{ActionSpaceKind, EnvConfig};
 use actor::env::{obs_layout, EnvBatch, EpisodeInfo, StepBuffers};
 use actor::gait::{GaitMetrics, GaitTracker};
+use actor::reward::MAX_TERMS;
 use actor::robot::RobotModel;
 use deploy::action::NUM_ACTIONS;
 use deploy::foot::foot_target;
@@ -108,6 +109,11 @@ pub struct EvalSpec {
     /// all 0 = deterministic, as deployed; one value for every action, or one per action
     /// (μ ×4, ω ×4, ψ ×4, the learner's per-action std).
     pub action_std: Vec<f64>,
+    /// Score the reward's velocity-tracking terms against this command instead of
+    /// `command` (the policy still sees `command`): what the training reward would pay
+    /// for this gait if `reward_command` had been asked for. None = `command`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reward_command: Option<[f64; 3]>,
 }
 
 impl Default for EvalSpec {
@@ -125,6 +131,7 @@ impl Default for EvalSpec {
             randomize: false,
             record: false,
             action_std: Vec::new(),
+            reward_command: None,
         }
     }
 }
@@ -153,6 +160,25 @@ pub struct SeedResult {
     pub phi: Option<[f64; NUM_LEGS]>,
     /// Gait figures.
     pub gait: GaitMetrics,
+    /// The training reward per policy step over the window (NaN if fell), scored
+    /// against [`RewardSummary::command`].
+    pub reward_per_step: f64,
+    /// Each weighted term per step, in [`RewardSummary::terms`]' order.
+    pub reward_terms: Vec<f64>,
+}
+
+/// The training reward over the measurement window: what the policy was optimized for,
+/// term by term (legged_gym's per-term episode sums, here per policy step; each term is
+/// weighted and × dt as in training).
+#[derive(Debug, Clone, Serialize)]
+pub struct RewardSummary {
+    /// The command the tracking terms were scored against
+    /// ([`EvalSpec::reward_command`], else the policy's command).
+    pub command: [f64; 3],
+    /// Mean reward per step over the seeds that did not fall (NaN if all fell).
+    pub per_step: f64,
+    /// Mean of each weighted term per step, by the reward's term names.
+    pub terms: BTreeMap<String, f64>,
 }
 
 /// The evaluation's result (means over the seeds that did not fall; NaN if all fell).
@@ -191,6 +217,8 @@ pub struct EvalResult {
     /// Each leg's stepping direction φ (circular mean over the window and the seeds that
     /// did not fall; rad; FR, FL, RR, RL); None for Joint PD.
     pub phi: Option<[f64; NUM_LEGS]>,
+    /// The training reward over the window.
+    pub reward: RewardSummary,
     /// Wall-clock seconds of the evaluation.
     pub wall_s: f64,
     /// Per seed.
@@ -347,6 +375,9 @@ struct Acc {
     end_xy: [f64; 2],
     /// Σ (cos φ, sin φ) per leg.
     phi_cs: [[f64; 2]; NUM_LEGS],
+    /// Σ reward, and Σ of each weighted term.
+    reward: f64,
+    terms: [f64; MAX_TERMS],
 }
 
 /// Circular mean of unit vectors summed as (Σ cos, Σ sin): the angle in (−π, π].
@@ -514,9 +545,26 @@ pub fn evaluate(
                 cs[0] += phi.cos();
                 cs[1] += phi.sin();
             }
+            let mut terms: [f64; MAX_TERMS] =
+                std::array::from_fn(|k| buf.terms[i * MAX_TERMS + k] as f64);
+            let r = match spec.reward_command {
+                Some(c) => cfg.reward.retrack(
+                    c,
+                    e.state.base_lin_vel,
+                    e.state.base_ang_vel,
+                    pdt,
+                    &mut terms,
+                ),
+                None => buf.reward[i] as f64,
+            };
+            a.reward += r;
+            for (t, x) in a.terms.iter_mut().zip(terms) {
+                *t += x;
+            }
         }
     }
     let g = cfg.sim.gravity.abs();
+    let term_names = cfg.reward.term_names();
     // Mass properties are final after the first step (added load included).
     let masses: Vec<f64> = (0..n)
         .map(|i| batch.sim.body_masses(i).iter().sum())
@@ -546,6 +594,11 @@ pub fn evaluate(
                 }),
                 phi: (has_cpg && !fell_now && a.n > 0).then(|| a.phi_cs.map(circular_mean)),
                 gait: gait[i].metrics(),
+                reward_per_step: nan_if(a.reward / m),
+                reward_terms: a.terms[..term_names.len()]
+                    .iter()
+                    .map(|t| nan_if(t / m))
+                    .collect(),
             }
         })
         .collect();
@@ -554,6 +607,18 @@ pub fn evaluate(
         ok.iter().map(|s| f(s)).filter(|x| x.is_finite()).collect()
     };
     let (vx, vx_std) = mean_std(&col(|s| s.vx));
+    let reward = RewardSummary {
+        command: spec.reward_command.unwrap_or(spec.command),
+        per_step: mean_std(&col(|s| s.reward_per_step)).0,
+        terms: term_names
+            .iter()
+            .enumerate()
+            .map(|(k, name)| {
+                let v: Vec<f64> = ok.iter().map(|s| s.reward_terms[k]).collect();
+                (name.to_string(), mean_std(&v).0)
+            })
+            .collect(),
+    };
     let res = EvalResult {
         spec: spec.clone(),
         obs: format!("{obs_space:?}").to_lowercase(),
@@ -579,6 +644,7 @@ pub fn evaluate(
                 circular_mean(cs)
             })
         }),
+        reward,
         wall_s: t0.elapsed().as_secs_f64(),
         per_seed,
     };
@@ -588,7 +654,7 @@ pub fn evaluate(
 /// A one-line human summary row (the table's columns).
 pub fn table_header() -> String {
     format!(
-        "{:>6} {:>6} {:>6} {:>5} | {:>6} {:>6} {:>6} {:>5} {:>5} {:>6} {:>6} {:>6} {:>5} | {}",
+        "{:>6} {:>6} {:>6} {:>5} | {:>6} {:>6} {:>6} {:>5} {:>5} {:>6} {:>6} {:>6} {:>5} {:>8} | {}",
         "vx*",
         "vy*",
         "wz*",
@@ -602,6 +668,7 @@ pub fn table_header() -> String {
         "h (m)",
         "g (m)",
         "CoT",
+        "r/step",
         "φ FR, FL, RR, RL (rad)"
     )
 }
@@ -610,7 +677,7 @@ pub fn table_header() -> String {
 pub fn table_row(r: &EvalResult) -> String {
     let c = r.spec.command;
     format!(
-        "{:>6.2} {:>6.2} {:>6.2} {:>5.1} | {:>6.3} {:>6.3} {:>6.3} {:>2}/{:<2} {:>5.2} {:>6.3} {:>6.3} {:>6.3} {:>5.2} | {}",
+        "{:>6.2} {:>6.2} {:>6.2} {:>5.1} | {:>6.3} {:>6.3} {:>6.3} {:>2}/{:<2} {:>5.2} {:>6.3} {:>6.3} {:>6.3} {:>5.2} {:>8.5} | {}",
         c[0],
         c[1],
         c[2],
@@ -625,6 +692,7 @@ pub fn table_row(r: &EvalResult) -> String {
         r.body_height,
         r.clearance,
         r.cost_of_transport,
+        r.reward.per_step,
         r.phi.map_or_else(
             || "-".to_string(),
             |p| format!("{:+.2} {:+.2} {:+.2} {:+.2}", p[0], p[1], p[2], p[3])

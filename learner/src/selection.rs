@@ -134,6 +134,7 @@ impl SelectionConfig {
             randomize: false,
             record: false,
             action_std: Vec::new(),
+            reward_command: None,
         }
     }
 

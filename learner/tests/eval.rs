@@ -296,3 +296,62 @@ fn open_loop_gait_walks_in_its_phi_direction() {
         assert!(phi.abs() > std::f64::consts::PI - 1e-9, "{phi}");
     }
 }
+
+/// The reward summary is the training reward over the window, term by term; with
+/// `reward_command` only the tracking terms are scored against the other command.
+#[test]
+fn reward_summary_and_reward_command() {
+    let policy = zero(ObsSpace::Full);
+    let base = EnvConfig::default();
+    let (r, _) = eval::evaluate(&policy, &base, &spec(2, 6.0)).expect("eval");
+    assert_eq!(r.falls, 0);
+    assert_eq!(r.reward.command, r.spec.command);
+    let names: Vec<&str> = r.reward.terms.keys().map(|k| k.as_str()).collect();
+    let mut want = actor::reward::PAPER_TERMS.to_vec();
+    want.sort();
+    assert_eq!(names, want);
+    let sum: f64 = r.reward.terms.values().sum();
+    assert!((sum - r.reward.per_step).abs() < 1e-6, "{:?}", r.reward);
+    // The open-loop trot walks near 0.5 m/s: its vx kernel is high (0.87 of its weight
+    // measured; the gait's sway within a cycle costs the rest), the penalties negative.
+    let t = &r.reward.terms;
+    assert!(t["track_lin_vel_x"] > 0.8 * 0.75 * 0.01, "{t:?}");
+    assert!(t["work"] < 0.0 && t["ang_vel_xy"] < 0.0, "{t:?}");
+    for s in &r.per_seed {
+        assert!(s.reward_per_step.is_finite() && s.reward_terms.len() == 6);
+    }
+
+    // The same command as the reference: the same figures (f32 terms re-summed in f64).
+    let same = EvalSpec {
+        reward_command: Some(r.spec.command),
+        ..spec(2, 6.0)
+    };
+    let (r2, _) = eval::evaluate(&policy, &base, &same).expect("eval");
+    assert!((r2.reward.per_step - r.reward.per_step).abs() < 1e-6);
+    assert_eq!(r2.vx, r.vx, "the policy saw the same command");
+
+    // A reference far from the gait: its vx kernel vanishes, nothing else changes.
+    let far = EvalSpec {
+        reward_command: Some([3.0, 0.0, 0.0]),
+        ..spec(2, 6.0)
+    };
+    let (r3, _) = eval::evaluate(&policy, &base, &far).expect("eval");
+    assert_eq!(r3.vx, r.vx);
+    assert_eq!(r3.reward.command, [3.0, 0.0, 0.0]);
+    assert!(r3.reward.terms["track_lin_vel_x"] < 1e-6, "{:?}", r3.reward);
+    for k in [
+        "track_lin_vel_y",
+        "track_ang_vel_z",
+        "lin_vel_z",
+        "ang_vel_xy",
+        "work",
+    ] {
+        assert!(
+            (r3.reward.terms[k] - r.reward.terms[k]).abs() < 1e-7,
+            "{k}: {} vs {}",
+            r3.reward.terms[k],
+            r.reward.terms[k]
+        );
+    }
+    assert!(r3.reward.per_step < r.reward.per_step - 0.006);
+}

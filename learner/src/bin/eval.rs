@@ -61,6 +61,12 @@ struct Cli {
     /// Swing clearance g_c (m).
     #[arg(long = "g-c", default_value_t = 0.07)]
     g_c: f64,
+    /// Sample h and g_c per robot from the environment's training ranges instead of
+    /// `--h` / `--g-c` (the defaults h U[0.22, 0.32], g_c U[0.07, 0.12], or a run's
+    /// with `--config`): the conditions the policy was trained for, which it does not
+    /// observe.
+    #[arg(long = "training-h-gc", conflicts_with_all = ["h", "g_c"])]
+    training_h_gc: bool,
     /// Change a parameter while walking: `t:h:value` or `t:g_c:value` (repeatable).
     #[arg(long = "change")]
     changes: Vec<String>,
@@ -81,6 +87,15 @@ struct Cli {
     /// training config's `init_noise_std_per_action`.
     #[arg(long = "action-std", value_delimiter = ',', num_args = 1..)]
     action_std: Vec<f64>,
+    /// Score the reward's tracking terms against this command instead (VX,VY,WZ; the
+    /// policy still gets its own command): what the training reward pays for the gait
+    /// a different command produces, e.g. `--vx 0.6 --reward-command 0.5,0,0`.
+    #[arg(
+        long = "reward-command",
+        allow_hyphen_values = true,
+        value_name = "VX,VY,WZ"
+    )]
+    reward_command: Option<String>,
     /// Keep the training randomization on.
     #[arg(long)]
     randomize: bool,
@@ -236,14 +251,21 @@ fn main() -> Result<()> {
         .iter()
         .map(|c| parse_change(c))
         .collect::<Result<Vec<_>>>()?;
+    let reward_command = match &cli.reward_command {
+        Some(s) => match parse_commands(s)?.as_slice() {
+            [c] => Some(*c),
+            _ => bail!("--reward-command takes one command VX,VY,WZ, got {s:?}"),
+        },
+        None => None,
+    };
     let mut specs = Vec::new();
     for c in &commands {
         for &l in &loads {
             specs.push(EvalSpec {
                 command: *c,
                 load_kg: l,
-                h: Some(cli.h),
-                g_c: Some(cli.g_c),
+                h: (!cli.training_h_gc).then_some(cli.h),
+                g_c: (!cli.training_h_gc).then_some(cli.g_c),
                 seeds: cli.seeds,
                 seed: cli.seed,
                 duration_s: cli.duration,
@@ -251,6 +273,7 @@ fn main() -> Result<()> {
                 schedule: schedule.clone(),
                 randomize: cli.randomize,
                 action_std: cli.action_std.clone(),
+                reward_command,
                 record: specs.is_empty() && !cli.no_plots,
             });
         }
