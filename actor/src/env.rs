@@ -505,6 +505,7 @@ impl EnvBatch {
             command: e.command,
             last_action: e.ctrl.last_action(),
             nominal_joint_pos: &NOMINAL_JOINT_POS,
+            foot_h_gc: [e.ctrl.config.foot.h, e.ctrl.config.foot.g_c],
         };
         // The layout was validated and the buffer is sized from it.
         let _ = self.row_layout.build(&inp, out);

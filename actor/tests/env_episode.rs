@@ -607,3 +607,35 @@ fn reward_sigma_is_validated() {
     let ok = EnvConfig::from_toml_str("[reward]\nkind = \"paper\"\nsigma = 0.1\n");
     assert!(ok.is_ok(), "{ok:?}");
 }
+
+/// `obs_extra = ["cpg_h_gc"]` gives the policy each robot's sampled h and g_c (scaled
+/// (h − 0.27)·10, (g_c − 0.095)·20), and follows a change while walking.
+#[test]
+fn obs_extra_cpg_h_gc_is_each_robots_setpoint() {
+    use deploy::obs::ObsTerm;
+    let cfg = EnvConfig::from_toml_str("obs_extra = [\"cpg_h_gc\"]\n").unwrap();
+    assert_eq!(cfg.obs_extra, vec![ObsTerm::CpgHGc]);
+    let plain = ObsSpace::Full.layout().dim();
+    let n = 6;
+    let mut b = EnvBatch::new(Arc::new(cfg.clone()), model(), n, 0, 9);
+    assert_eq!(b.obs_dim(), plain + 2);
+    let mut obs = vec![0.0f32; b.obs_dim()];
+    let mut seen = Vec::new();
+    for i in 0..n {
+        b.observe(i, &mut obs);
+        let f = b.envs[i].ctrl.config.foot;
+        assert!(f.h >= cfg.cpg.h[0] && f.h <= cfg.cpg.h[1], "h {}", f.h);
+        assert!((obs[plain] as f64 - (f.h - 0.27) * 10.0).abs() < 1e-5);
+        assert!((obs[plain + 1] as f64 - (f.g_c - 0.095) * 20.0).abs() < 1e-5);
+        seen.push(f.h);
+    }
+    assert!(
+        seen.iter().any(|h| (h - seen[0]).abs() > 1e-3),
+        "sampled per robot"
+    );
+    b.envs[0].ctrl.set_height(0.19);
+    b.envs[0].ctrl.set_clearance(0.12);
+    b.observe(0, &mut obs);
+    assert!((obs[plain] as f64 - (0.19 - 0.27) * 10.0).abs() < 1e-5);
+    assert!((obs[plain + 1] as f64 - (0.12 - 0.095) * 20.0).abs() < 1e-5);
+}

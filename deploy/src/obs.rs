@@ -15,6 +15,9 @@
 //! φ is raw in the presets (the paper's), wrapped to [−π, π]: it jumps at ±π, exactly
 //! where walking backwards (φ = π) lives. `cpg_phi_sin` / `cpg_phi_cos` are the
 //! continuous alternative, added to a preset by the env's `obs_extra`.
+//! `cpg_h_gc` (not in the paper, whose policy does not observe them) is the foot
+//! mapping's body height h and swing clearance g_c — the user's setpoints, known on the
+//! robot — so a policy can compensate for them.
 
 use crate::cpg::CpgState;
 use crate::state::RobotState;
@@ -63,11 +66,14 @@ pub enum ObsTerm {
     CpgPhiSin,
     /// cos φ (not in the presets; add with the env's `obs_extra`).
     CpgPhiCos,
+    /// The foot mapping's body height h and swing clearance g_c (m), the user's
+    /// setpoints (not in the presets; add with the env's `obs_extra`).
+    CpgHGc,
 }
 
 impl ObsTerm {
     /// Every term, in vocabulary order.
-    pub const ALL: [ObsTerm; 18] = [
+    pub const ALL: [ObsTerm; 19] = [
         ObsTerm::Command,
         ObsTerm::BaseLinVel,
         ObsTerm::BaseAngVel,
@@ -86,6 +92,7 @@ impl ObsTerm {
         ObsTerm::CpgPhiDot,
         ObsTerm::CpgPhiSin,
         ObsTerm::CpgPhiCos,
+        ObsTerm::CpgHGc,
     ];
 
     /// Whether the term reads the oscillators (absent from the Joint-PD baseline's layouts).
@@ -102,6 +109,7 @@ impl ObsTerm {
                 | ObsTerm::CpgPhiDot
                 | ObsTerm::CpgPhiSin
                 | ObsTerm::CpgPhiCos
+                | ObsTerm::CpgHGc
         )
     }
 
@@ -113,6 +121,7 @@ impl ObsTerm {
             | ObsTerm::BaseAngVel
             | ObsTerm::ProjectedGravity => 3,
             ObsTerm::JointPos | ObsTerm::JointVel | ObsTerm::LastAction => NUM_JOINTS,
+            ObsTerm::CpgHGc => 2,
             _ => NUM_LEGS,
         }
     }
@@ -132,6 +141,11 @@ impl ObsTerm {
             ObsTerm::CpgThetaDot => (S(2.0 / (two_pi * 4.5)), S(0.5 * two_pi * 4.5)),
             ObsTerm::CpgPhi => (S(1.0 / PI as f32), S(0.0)),
             ObsTerm::CpgPhiDot => (S(1.0 / (two_pi * 1.5)), S(0.0)),
+            // Centred on the training ranges h ∈ [0.22, 0.32], g_c ∈ [0.07, 0.12].
+            ObsTerm::CpgHGc => (
+                PerDim::Vector(vec![10.0, 20.0]),
+                PerDim::Vector(vec![0.27, 0.095]),
+            ),
             _ => (S(1.0), S(0.0)),
         }
     }
@@ -317,6 +331,8 @@ pub struct ObsInput<'a> {
     pub last_action: &'a [f32; 12],
     /// Nominal joint positions (subtracted from joint_pos).
     pub nominal_joint_pos: &'a [f64; NUM_JOINTS],
+    /// The foot mapping's body height h and swing clearance g_c (m).
+    pub foot_h_gc: [f64; 2],
 }
 
 /// A validated, ordered observation layout with its flattened scale and offset.
@@ -432,5 +448,6 @@ fn write_raw(term: ObsTerm, inp: &ObsInput<'_>, dst: &mut [f32]) {
         ObsTerm::CpgPhiDot => put(dst, &c.phi_dot),
         ObsTerm::CpgPhiSin => put_map(dst, &c.phi, f64::sin),
         ObsTerm::CpgPhiCos => put_map(dst, &c.phi, f64::cos),
+        ObsTerm::CpgHGc => put(dst, &inp.foot_h_gc),
     }
 }

@@ -205,6 +205,8 @@ struct PolicyInput {
     cpg: CpgState,
     command: [f64; 3],
     last_action: [f32; NUM_ACTIONS],
+    /// The foot mapping's h and g_c at that moment (the user may change them).
+    foot_h_gc: [f64; 2],
 }
 
 /// Output of one policy step.
@@ -555,6 +557,7 @@ pub fn build<D: RobotDriver>(
         cpg: *controller.cpg_state(),
         command: [0.0; 3],
         last_action: [0.0; NUM_ACTIONS],
+        foot_h_gc: [config.foot.h, config.foot.g_c],
     };
     let status = Status {
         t: 0.0,
@@ -687,6 +690,7 @@ impl PolicyWorker {
             command: inp.command,
             last_action: &inp.last_action,
             nominal_joint_pos: &self.nominal,
+            foot_h_gc: inp.foot_h_gc,
         };
         let mut fault = None;
         let mut action = [0.0f32; NUM_ACTIONS];
@@ -1111,6 +1115,10 @@ impl<D: RobotDriver> Runtime<D> {
                 cpg: *self.controller.cpg_state(),
                 command: self.command,
                 last_action: *self.controller.last_action(),
+                foot_h_gc: [
+                    self.controller.config.foot.h,
+                    self.controller.config.foot.g_c,
+                ],
             };
         }
         let foot_z_cmd = std::array::from_fn(|l| {

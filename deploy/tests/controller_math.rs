@@ -490,6 +490,7 @@ fn observation_values_and_scaling() {
         command: [0.5, 0.0, 0.1],
         last_action: &last,
         nominal_joint_pos: &NOMINAL_JOINT_POS,
+        foot_h_gc: [0.30, 0.07],
     };
     let layout = ObsLayout::new(vec![
         ObsTermSpec::new(ObsTerm::Command),
@@ -541,6 +542,7 @@ fn phi_sin_cos_terms_are_continuous_across_the_wrap() {
             command: [0.0; 3],
             last_action: &last,
             nominal_joint_pos: &NOMINAL_JOINT_POS,
+            foot_h_gc: [0.30, 0.07],
         };
         let mut out = vec![0.0f32; layout.dim()];
         layout.build(&inp, &mut out).unwrap();
@@ -662,4 +664,32 @@ fn joint_pd_mode_holds_targets() {
     let robot = RobotState::default();
     let tau = c.torques(&robot);
     assert!((tau[1] - 25.0).abs() < 1e-9);
+}
+
+/// `cpg_h_gc` is the foot mapping's (h, g_c), centred on the training ranges:
+/// (h − 0.27)·10, (g_c − 0.095)·20.
+#[test]
+fn h_gc_term_is_the_scaled_setpoint() {
+    let robot = RobotState::default();
+    let cpg = CpgState::default();
+    let last = [0.0f32; 12];
+    let layout = ObsLayout::new(vec![ObsTermSpec::new(ObsTerm::CpgHGc)]).unwrap();
+    assert_eq!(layout.dim(), 2);
+    for (h, g_c) in [(0.30, 0.07), (0.19, 0.12), (0.22, 0.03)] {
+        let inp = ObsInput {
+            robot: &robot,
+            cpg: &cpg,
+            command: [0.0; 3],
+            last_action: &last,
+            nominal_joint_pos: &NOMINAL_JOINT_POS,
+            foot_h_gc: [h, g_c],
+        };
+        let mut out = [0.0f32; 2];
+        layout.build(&inp, &mut out).unwrap();
+        assert!((out[0] as f64 - (h - 0.27) * 10.0).abs() < 1e-6, "{out:?}");
+        assert!(
+            (out[1] as f64 - (g_c - 0.095) * 20.0).abs() < 1e-6,
+            "{out:?}"
+        );
+    }
 }

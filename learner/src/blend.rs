@@ -9,8 +9,10 @@
 //! `obs_clip` = 100 in every shipped file, applies at the blended normalizer only: it is
 //! exact as long as no observation is 100 σ away.) α = 0 gives A's function, α = 1 B's.
 //!
+//! [`average`] is the same for N files with equal weights (stochastic weight averaging).
+//!
 //! The result keeps A's metadata except `policy_version` and `trained_env_steps`, which
-//! are the larger of the two. Files of different shapes, observation layouts, action
+//! are the largest of the files'. Files of different shapes, observation layouts, action
 //! spaces or CPG / control parameters are refused: their weights mean different things.
 
 use deploy::policy::PolicyFile;
@@ -51,6 +53,21 @@ pub fn blend(a: &PolicyFile, b: &PolicyFile, alpha: f64) -> Result<PolicyFile, B
     if !(0.0..=1.0).contains(&alpha) {
         return Err(BlendError::Alpha(alpha));
     }
+    weighted(&[a, b], &[1.0 - alpha, alpha])
+}
+
+/// The uniform average of `files` — stochastic weight averaging (Izmailov et al. 2018)
+/// over snapshots of one run (`average_snapshots` in a training config).
+pub fn average(files: &[&PolicyFile]) -> Result<PolicyFile, BlendError> {
+    if files.is_empty() {
+        return Err(BlendError::Mismatch("count (no files)"));
+    }
+    let w = vec![1.0 / files.len() as f64; files.len()];
+    weighted(files, &w)
+}
+
+/// Check that `b`'s weights mean what `a`'s do.
+fn compatible(a: &PolicyFile, b: &PolicyFile) -> Result<(), BlendError> {
     if a.layer_dims()? != b.layer_dims()? {
         return Err(BlendError::Mismatch("layer shapes"));
     }
@@ -70,33 +87,54 @@ pub fn blend(a: &PolicyFile, b: &PolicyFile, alpha: f64) -> Result<PolicyFile, B
     if ma.cpg != mb.cpg || ma.control != mb.control || ma.activation != mb.activation {
         return Err(BlendError::Mismatch("CPG / control parameters"));
     }
-    let lerp64 = |x: &[f64], y: &[f64]| -> Vec<f64> {
-        x.iter()
-            .zip(y)
-            .map(|(x, y)| (1.0 - alpha) * x + alpha * y)
-            .collect()
-    };
+    Ok(())
+}
+
+/// `Σ w_k·files[k]` with the normalizers folded (weights summing to 1).
+fn weighted(files: &[&PolicyFile], w: &[f64]) -> Result<PolicyFile, BlendError> {
+    let first = files[0];
+    for f in &files[1..] {
+        compatible(first, f)?;
+    }
     let to64 = |v: &[f32]| -> Vec<f64> { v.iter().map(|x| *x as f64).collect() };
     let to32 = |v: Vec<f64>| -> Vec<f32> { v.into_iter().map(|x| x as f32).collect() };
-    let lerp = |x: &[f32], y: &[f32]| to32(lerp64(&to64(x), &to64(y)));
-
-    let mean = lerp64(&to64(&a.obs_mean), &to64(&b.obs_mean));
-    let std = lerp64(&to64(&a.obs_std), &to64(&b.obs_std));
-    let ((wa, ba), (wb, bb)) = (fold(a), fold(b));
-    let (mut w, mut bias) = (lerp64(&wa, &wb), lerp64(&ba, &bb));
-    for (row, br) in w.chunks_mut(mean.len()).zip(bias.iter_mut()) {
+    let mix = |parts: Vec<Vec<f64>>| -> Vec<f64> {
+        let mut acc = vec![0.0; parts[0].len()];
+        for (p, wk) in parts.iter().zip(w) {
+            for (a, x) in acc.iter_mut().zip(p) {
+                *a += wk * x;
+            }
+        }
+        acc
+    };
+    let mean = mix(files.iter().map(|f| to64(&f.obs_mean)).collect());
+    let std = mix(files.iter().map(|f| to64(&f.obs_std)).collect());
+    let folded: Vec<(Vec<f64>, Vec<f64>)> = files.iter().map(|f| fold(f)).collect();
+    let mut wl = mix(folded.iter().map(|(w, _)| w.clone()).collect());
+    let mut bias = mix(folded.into_iter().map(|(_, b)| b).collect());
+    for (row, br) in wl.chunks_mut(mean.len()).zip(bias.iter_mut()) {
         for ((x, m), s) in row.iter_mut().zip(&mean).zip(&std) {
             *br += *x * m;
             *x *= s;
         }
     }
-    let mut layers = vec![(to32(w), to32(bias))];
-    for ((wa, ba), (wb, bb)) in a.layers.iter().zip(&b.layers).skip(1) {
-        layers.push((lerp(wa, wb), lerp(ba, bb)));
+    let mut layers = vec![(to32(wl), to32(bias))];
+    for l in 1..first.layers.len() {
+        let wk = mix(files.iter().map(|f| to64(&f.layers[l].0)).collect());
+        let bk = mix(files.iter().map(|f| to64(&f.layers[l].1)).collect());
+        layers.push((to32(wk), to32(bk)));
     }
-    let mut meta = ma.clone();
-    meta.policy_version = ma.policy_version.max(mb.policy_version);
-    meta.trained_env_steps = ma.trained_env_steps.max(mb.trained_env_steps);
+    let mut meta = first.meta.clone();
+    meta.policy_version = files
+        .iter()
+        .map(|f| f.meta.policy_version)
+        .max()
+        .unwrap_or(0);
+    meta.trained_env_steps = files
+        .iter()
+        .map(|f| f.meta.trained_env_steps)
+        .max()
+        .unwrap_or(0);
     let out = PolicyFile {
         meta,
         layers,

@@ -970,10 +970,22 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         let policy = ppo.export_policy(bc.meta.clone())?;
         sel.evaluate(&policy, ppo.iteration, log.wall_s())?;
     }
-    // Final policy: file + `policy/final`.
-    let (file, policy) = bc.publish(&ppo)?;
+    // Final policy: file + `policy/final` (with `average_snapshots`, the weight average
+    // of the last save points; the last version's own file is `policy_final`).
+    let (file, mut policy) = bc.publish(&ppo)?;
     let policy_path = out.join("policy.safetensors");
-    file.write_atomic(&policy_path)?;
+    match crate::runner::averaged_policy(&cfg, &out, ppo.iteration)? {
+        Some(avg) => {
+            file.write_atomic(out.join("policy_final.safetensors"))?;
+            avg.write_atomic(&policy_path)?;
+            policy.file = avg.to_bytes()?;
+            (policy.signature, policy.signer_key_id) = match &bc.signer {
+                Some(s) => s.sign(&policy.file),
+                None => UNSIGNED,
+            };
+        }
+        None => file.write_atomic(&policy_path)?,
+    }
     let enc = bc.outbox.encode_to_vec(ppo.policy_version, &policy)?;
     session
         .put(keys.policy_final(), enc)
@@ -1015,9 +1027,7 @@ fn save(ppo: &Ppo, cfg: &TrainConfig, out: &Path, bc: &Broadcaster) -> Result<()
     )?;
     let policy = ppo.export_policy(bc.meta.clone())?;
     policy.write_atomic(out.join("policy_latest.safetensors"))?;
-    if cfg.keep_snapshots {
-        crate::runner::write_snapshot(&policy, out, ppo.iteration)?;
-    }
+    crate::runner::keep_snapshot(cfg, &policy, out, ppo.iteration)?;
     Ok(())
 }
 

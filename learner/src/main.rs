@@ -117,6 +117,17 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The uniform weight average of policy files of one run (stochastic weight
+    /// averaging, e.g. of its `snapshots/`; `learner::blend::average`; what
+    /// `average_snapshots` exports at the end of training).
+    Average {
+        /// Policy files (at least two).
+        #[arg(required = true, num_args = 2..)]
+        files: Vec<PathBuf>,
+        /// Output policy file (written atomically).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print the public key (hex) of a policy-signing key file.
     Pubkey {
         /// Key file (64 hex digits).
@@ -350,6 +361,18 @@ fn main() -> Result<()> {
                 a.display(),
                 b.display()
             );
+        }
+        Cmd::Average { files, out } => {
+            let loaded = files
+                .iter()
+                .map(|p| {
+                    deploy::policy::PolicyFile::load(p).with_context(|| format!("{}", p.display()))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let p = learner::blend::average(&loaded.iter().collect::<Vec<_>>())?;
+            p.write_atomic(&out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            eprintln!("wrote {}: the mean of {} files", out.display(), files.len());
         }
         Cmd::Local { common, actors } => {
             let o = common.options()?;

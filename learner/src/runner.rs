@@ -53,6 +53,9 @@ pub enum RunnerError {
     /// The evaluation during training.
     #[error(transparent)]
     Selection(#[from] crate::selection::SelectionError),
+    /// `average_snapshots`.
+    #[error(transparent)]
+    Average(#[from] crate::blend::BlendError),
     /// Config.
     #[error("config: {0}")]
     Config(String),
@@ -91,6 +94,13 @@ pub struct TrainConfig {
     /// (rsl_rl's `model_<it>.pt`), so snapshots along a run can be evaluated afterwards
     /// (default false: only `policy_latest.safetensors`, overwritten).
     pub keep_snapshots: bool,
+    /// Export the uniform weight average of the policies at the last `average_snapshots`
+    /// save points (iterations that are multiples of `save_interval`) as
+    /// `policy.safetensors` — stochastic weight averaging over the late snapshots; the
+    /// last iteration's own policy is then `policy_final.safetensors`. 0 (default) = off;
+    /// otherwise ≥ 2. Those save points are kept in `snapshots/` (older ones removed
+    /// unless `keep_snapshots`), so a resumed run averages them too.
+    pub average_snapshots: usize,
     /// Start episodes at random lengths (rsl_rl `init_at_random_ep_len`).
     pub stagger_episodes: bool,
     /// Start the actor from this policy file (path relative to the working directory;
@@ -123,6 +133,7 @@ impl Default for TrainConfig {
             seed: 1,
             save_interval: 25,
             keep_snapshots: false,
+            average_snapshots: 0,
             stagger_episodes: true,
             init_policy: None,
             init_policy_prior_samples: None,
@@ -169,6 +180,9 @@ impl TrainConfig {
         }
         if self.save_interval == 0 {
             return bad("save_interval must be ≥ 1");
+        }
+        if self.average_snapshots == 1 {
+            return bad("average_snapshots must be 0 (off) or ≥ 2");
         }
         if let Some(lr) = self.ppo.critic_learning_rate {
             if !lr.is_finite() || lr <= 0.0 {
@@ -460,9 +474,7 @@ impl Runner {
         )?;
         let policy = self.export()?;
         policy.write_atomic(self.out.join("policy_latest.safetensors"))?;
-        if self.cfg.keep_snapshots {
-            write_snapshot(&policy, &self.out, self.ppo.iteration)?;
-        }
+        keep_snapshot(&self.cfg, &policy, &self.out, self.ppo.iteration)?;
         Ok(())
     }
 
@@ -542,7 +554,14 @@ impl Runner {
             sel.evaluate(&self.export()?, self.ppo.iteration, log.wall_s())?;
         }
         let policy_path = self.out.join("policy.safetensors");
-        self.export()?.write_atomic(&policy_path)?;
+        let final_policy = self.export()?;
+        match averaged_policy(&self.cfg, &self.out, self.ppo.iteration)? {
+            Some(avg) => {
+                final_policy.write_atomic(self.out.join("policy_final.safetensors"))?;
+                avg.write_atomic(&policy_path)?;
+            }
+            None => final_policy.write_atomic(&policy_path)?,
+        }
         let png = log.finish()?;
         tracing::info!(policy = %policy_path.display(), plot = %png.display(), "training done");
         Ok(TrainOutcome {
@@ -551,6 +570,94 @@ impl Runner {
             wall_s: started.elapsed().as_secs_f64(),
         })
     }
+}
+
+/// After a save: keep `policy` under `snapshots/` when `keep_snapshots`, or when it is
+/// a save point `average_snapshots` will average (then removing the save points older
+/// than the last `average_snapshots`, unless `keep_snapshots`).
+pub fn keep_snapshot(
+    cfg: &TrainConfig,
+    policy: &PolicyFile,
+    out: &Path,
+    iteration: u64,
+) -> Result<(), RunnerError> {
+    let save_point = iteration % cfg.save_interval == 0;
+    if cfg.keep_snapshots || (cfg.average_snapshots >= 2 && save_point) {
+        write_snapshot(policy, out, iteration)?;
+    }
+    if cfg.average_snapshots >= 2 && !cfg.keep_snapshots {
+        let points = save_point_snapshots(out, cfg.save_interval, u64::MAX)?;
+        let old = points.len().saturating_sub(cfg.average_snapshots);
+        for (_, path) in &points[..old] {
+            std::fs::remove_file(path)?;
+        }
+    }
+    Ok(())
+}
+
+/// The snapshots in `<out>/snapshots/` at save points (iterations that are multiples of
+/// `save_interval`) up to `up_to`, oldest first.
+pub fn save_point_snapshots(
+    out: &Path,
+    save_interval: u64,
+    up_to: u64,
+) -> Result<Vec<(u64, PathBuf)>, RunnerError> {
+    let dir = out.join("snapshots");
+    let mut found = Vec::new();
+    let entries = match std::fs::read_dir(&dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(found),
+        Err(e) => return Err(e.into()),
+    };
+    for entry in entries {
+        let path = entry?.path();
+        let it = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("policy_"))
+            .and_then(|n| n.strip_suffix(".safetensors"))
+            .and_then(|n| n.parse::<u64>().ok());
+        if let Some(it) = it {
+            if it % save_interval == 0 && it <= up_to {
+                found.push((it, path));
+            }
+        }
+    }
+    found.sort();
+    Ok(found)
+}
+
+/// With `average_snapshots` ≥ 2: the uniform weight average ([`crate::blend::average`])
+/// of the policies at the last `average_snapshots` save points up to `iteration`; None
+/// when off or when fewer than two save points exist yet.
+pub fn averaged_policy(
+    cfg: &TrainConfig,
+    out: &Path,
+    iteration: u64,
+) -> Result<Option<PolicyFile>, RunnerError> {
+    if cfg.average_snapshots < 2 {
+        return Ok(None);
+    }
+    let points = save_point_snapshots(out, cfg.save_interval, iteration)?;
+    let last = &points[points.len().saturating_sub(cfg.average_snapshots)..];
+    if last.len() < 2 {
+        tracing::warn!(
+            save_points = last.len(),
+            "average_snapshots: fewer than two save points, exporting the last policy"
+        );
+        return Ok(None);
+    }
+    let files = last
+        .iter()
+        .map(|(_, p)| PolicyFile::load(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let refs: Vec<&PolicyFile> = files.iter().collect();
+    let avg = crate::blend::average(&refs)?;
+    tracing::info!(
+        iterations = ?last.iter().map(|(i, _)| *i).collect::<Vec<_>>(),
+        "policy.safetensors is the weight average of these save points"
+    );
+    Ok(Some(avg))
 }
 
 /// Write `policy` as `<out>/snapshots/policy_<iteration, 6 digits>.safetensors`

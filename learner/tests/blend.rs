@@ -167,3 +167,48 @@ fn files_that_do_not_fit_are_refused() {
         assert!(matches!(blend(&a, &a, alpha), Err(BlendError::Alpha(_))));
     }
 }
+
+/// `average` (stochastic weight averaging of N snapshots): two files average to the
+/// α = 0.5 blend bit for bit; three files whose normalizers differ average their
+/// functions' weights; N copies of one function give that function; a mismatched file
+/// or no file is refused.
+#[test]
+fn average_of_n_files() {
+    use learner::blend::average;
+    let (a, b, c) = (
+        random_policy(&meta(), &[32, 16], 11),
+        random_policy(&meta(), &[32, 16], 12),
+        random_policy(&meta(), &[32, 16], 13),
+    );
+    let two = average(&[&a, &b]).expect("average");
+    assert_eq!(
+        two.to_bytes().unwrap(),
+        blend(&a, &b, 0.5).expect("blend").to_bytes().unwrap()
+    );
+    // The last layer is linear in the weights: its mean is the files' mean.
+    let three = average(&[&a, &b, &c]).expect("average");
+    let k = three.layers.len() - 1;
+    for (j, w) in three.layers[k].0.iter().enumerate() {
+        let want = (a.layers[k].0[j] + b.layers[k].0[j] + c.layers[k].0[j]) / 3.0;
+        assert!((w - want).abs() < 1e-6, "{j}: {w} vs {want}");
+    }
+    // One function under three normalizers: the average is that function.
+    let obs = observations(a.obs_mean.len(), 32);
+    let same = average(&[&a, &renormalized(&a, 3), &renormalized(&a, 4)]).expect("average");
+    assert!(max_diff(&outputs(&same, &obs), &outputs(&a, &obs)) < 1e-3);
+    assert!(max_diff(&outputs(&three, &obs), &outputs(&a, &obs)) > 0.01);
+    let wider = random_policy(&meta(), &[32, 24], 14);
+    assert!(matches!(
+        average(&[&a, &b, &wider]),
+        Err(BlendError::Mismatch("layer shapes"))
+    ));
+    assert!(average(&[]).is_err());
+    assert_eq!(
+        three.meta.policy_version,
+        [&a, &b, &c]
+            .iter()
+            .map(|p| p.meta.policy_version)
+            .max()
+            .unwrap()
+    );
+}

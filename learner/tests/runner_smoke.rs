@@ -93,6 +93,16 @@ fn trains_writes_and_resumes() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The file names in `<dir>/snapshots/`, sorted.
+fn snapshot_names(dir: &std::path::Path) -> Vec<String> {
+    let mut n: Vec<String> = std::fs::read_dir(dir.join("snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    n.sort();
+    n
+}
+
 #[test]
 fn keeps_policy_snapshots() {
     let dir = std::env::temp_dir().join(format!("cpgrl-runner-snap-{}", std::process::id()));
@@ -103,11 +113,7 @@ fn keeps_policy_snapshots() {
     cfg.keep_snapshots = true;
     let mut r = Runner::new(cfg, false).unwrap();
     r.train(false).unwrap();
-    let mut names: Vec<String> = std::fs::read_dir(dir.join("snapshots"))
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    names.sort();
+    let names = snapshot_names(&dir);
     // Iterations 2 and 4 (save_interval) — the final save at 4 rewrites the same file.
     assert_eq!(
         names,
@@ -122,5 +128,76 @@ fn keeps_policy_snapshots() {
     assert_eq!(p4.to_bytes().unwrap(), last.to_bytes().unwrap());
     // Off by default.
     assert!(!TrainConfig::default().keep_snapshots);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `average_snapshots = 3`: `policy.safetensors` is the weight average of the policies
+/// at the last three save points, the last iteration's own is `policy_final`, and only
+/// those save points stay in `snapshots/` (no `keep_snapshots`); a resumed run averages
+/// the save points of both sessions.
+#[test]
+fn average_snapshots_exports_the_swa_policy() {
+    use deploy::policy::PolicyFile;
+    let dir = std::env::temp_dir().join(format!("cpgrl-runner-swa-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut cfg = tiny(&dir);
+    cfg.max_iterations = 7;
+    cfg.save_interval = 2;
+    cfg.average_snapshots = 3;
+    let mut r = Runner::new(cfg.clone(), false).unwrap();
+    r.train(false).unwrap();
+    // Save points 2, 4, 6; the final iteration 7 is not one.
+    assert_eq!(
+        snapshot_names(&dir),
+        [
+            "policy_000002.safetensors",
+            "policy_000004.safetensors",
+            "policy_000006.safetensors"
+        ]
+    );
+    let load = |p: &str| PolicyFile::load(dir.join(p)).unwrap();
+    let snaps: Vec<PolicyFile> = [2, 4, 6]
+        .iter()
+        .map(|i| load(&format!("snapshots/policy_{i:06}.safetensors")))
+        .collect();
+    let want = learner::blend::average(&snaps.iter().collect::<Vec<_>>()).unwrap();
+    let got = load("policy.safetensors");
+    assert_eq!(got.to_bytes().unwrap(), want.to_bytes().unwrap());
+    let fin = load("policy_final.safetensors");
+    assert_eq!(fin.meta.policy_version, 7);
+    assert_eq!(got.meta.policy_version, 6, "the newest averaged save point");
+    assert_ne!(fin.layers, got.layers);
+    for s in &snaps {
+        assert_ne!(s.layers, got.layers);
+    }
+
+    // Resumed for 4 more iterations: save points 8 and 10 join; 2 and 4 are removed.
+    let mut more = cfg.clone();
+    more.max_iterations = 11;
+    let mut r = Runner::new(more, true).unwrap();
+    r.train(false).unwrap();
+    assert_eq!(
+        snapshot_names(&dir),
+        [
+            "policy_000006.safetensors",
+            "policy_000008.safetensors",
+            "policy_000010.safetensors"
+        ]
+    );
+    let snaps: Vec<PolicyFile> = [6, 8, 10]
+        .iter()
+        .map(|i| load(&format!("snapshots/policy_{i:06}.safetensors")))
+        .collect();
+    let want = learner::blend::average(&snaps.iter().collect::<Vec<_>>()).unwrap();
+    assert_eq!(
+        load("policy.safetensors").to_bytes().unwrap(),
+        want.to_bytes().unwrap()
+    );
+
+    // 1 is refused; 0 is the default.
+    let mut bad = cfg;
+    bad.average_snapshots = 1;
+    assert!(bad.validate().is_err());
+    assert_eq!(TrainConfig::default().average_snapshots, 0);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -131,12 +131,21 @@ fn log_has(p: &Path, needle: &str) -> bool {
 }
 
 /// The README's main command on 2 actor processes: versions advance, every chunk is
-/// accounted for, the lag stays under the bound, the final policy is written and loads.
+/// accounted for, the lag stays under the bound, the final policy is written and loads;
+/// with `average_snapshots = 2` it is the weight average of the save points 3 and 6 and
+/// the last version's own file is `policy_final`.
 #[test]
 fn local_mode_trains_with_two_actor_processes() {
     let _g = serial();
     let _t = Timer::start();
     let c = Cluster::new("local", 8, 6, 3);
+    let text = std::fs::read_to_string(&c.config).unwrap();
+    let text = text.replace(
+        "save_interval = 3\n",
+        "save_interval = 3\naverage_snapshots = 2\n",
+    );
+    assert!(text.contains("average_snapshots"));
+    std::fs::write(&c.config, text).unwrap();
     let t0 = Instant::now();
     let mut learner = c.local(&["--max-policy-lag", "2"]);
     let st = learner.wait_exit(90).unwrap();
@@ -151,6 +160,20 @@ fn local_mode_trains_with_two_actor_processes() {
     assert_eq!(counter(&s, "rejected"), 0, "{s}");
     let policy = c.run_dir.join("policy.safetensors");
     deploy_loads(&policy);
+    let load = |p: &str| deploy::policy::PolicyFile::load(c.run_dir.join(p)).unwrap();
+    let snaps = [
+        load("snapshots/policy_000003.safetensors"),
+        load("snapshots/policy_000006.safetensors"),
+    ];
+    let want = learner::blend::average(&[&snaps[0], &snaps[1]]).unwrap();
+    assert_eq!(
+        load("policy.safetensors").to_bytes().unwrap(),
+        want.to_bytes().unwrap(),
+        "policy.safetensors is the average of the save points"
+    );
+    let last = load("policy_final.safetensors");
+    assert_eq!(last.to_bytes().unwrap(), snaps[1].to_bytes().unwrap());
+    assert_ne!(last.layers, want.layers);
     let lines = std::fs::read_to_string(c.run_dir.join("cluster.csv")).unwrap();
     assert_eq!(lines.lines().count(), 7, "{lines}");
     for id in 0..2 {
