@@ -109,9 +109,9 @@ fn weighted(files: &[&PolicyFile], w: &[f64]) -> Result<PolicyFile, BlendError> 
     };
     let mean = mix(files.iter().map(|f| to64(&f.obs_mean)).collect());
     let std = mix(files.iter().map(|f| to64(&f.obs_std)).collect());
-    let folded: Vec<(Vec<f64>, Vec<f64>)> = files.iter().map(|f| fold(f)).collect();
-    let mut wl = mix(folded.iter().map(|(w, _)| w.clone()).collect());
-    let mut bias = mix(folded.into_iter().map(|(_, b)| b).collect());
+    let (folded_w, folded_b): (Vec<_>, Vec<_>) = files.iter().map(|f| fold(f)).unzip();
+    let mut wl = mix(folded_w);
+    let mut bias = mix(folded_b);
     for (row, br) in wl.chunks_mut(mean.len()).zip(bias.iter_mut()) {
         for ((x, m), s) in row.iter_mut().zip(&mean).zip(&std) {
             *br += *x * m;

@@ -500,14 +500,19 @@ fn std12(ppo: &Ppo) -> Result<[f32; NUM_ACTIONS], ClusterError> {
 
 impl Broadcaster {
     /// Export, sign, publish `policy/v/<v>`, update `policy/latest`, remember it.
+    /// The signature and signer key id of a policy file's bytes (`UNSIGNED` without a key).
+    fn sign(&self, bytes: &[u8]) -> ([u8; 64], [u8; 32]) {
+        match &self.signer {
+            Some(s) => s.sign(bytes),
+            None => UNSIGNED,
+        }
+    }
+
     fn publish(&mut self, ppo: &Ppo) -> Result<(PolicyFile, Policy), ClusterError> {
         let file = ppo.export_policy(self.meta.clone())?;
         let bytes = file.to_bytes()?;
         let std = std12(ppo)?;
-        let (signature, signer_key_id) = match &self.signer {
-            Some(s) => s.sign(&bytes),
-            None => UNSIGNED,
-        };
+        let (signature, signer_key_id) = self.sign(&bytes);
         let policy = Policy {
             signature,
             signer_key_id,
@@ -974,17 +979,9 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
     // of the last save points; the last version's own file is `policy_final`).
     let (file, mut policy) = bc.publish(&ppo)?;
     let policy_path = out.join("policy.safetensors");
-    match crate::runner::averaged_policy(&cfg, &out, ppo.iteration)? {
-        Some(avg) => {
-            file.write_atomic(out.join("policy_final.safetensors"))?;
-            avg.write_atomic(&policy_path)?;
-            policy.file = avg.to_bytes()?;
-            (policy.signature, policy.signer_key_id) = match &bc.signer {
-                Some(s) => s.sign(&policy.file),
-                None => UNSIGNED,
-            };
-        }
-        None => file.write_atomic(&policy_path)?,
+    if let Some(avg) = crate::runner::write_final_policy(&cfg, &out, ppo.iteration, &file)? {
+        policy.file = avg.to_bytes()?;
+        (policy.signature, policy.signer_key_id) = bc.sign(&policy.file);
     }
     let enc = bc.outbox.encode_to_vec(ppo.policy_version, &policy)?;
     session

@@ -554,14 +554,7 @@ impl Runner {
             sel.evaluate(&self.export()?, self.ppo.iteration, log.wall_s())?;
         }
         let policy_path = self.out.join("policy.safetensors");
-        let final_policy = self.export()?;
-        match averaged_policy(&self.cfg, &self.out, self.ppo.iteration)? {
-            Some(avg) => {
-                final_policy.write_atomic(self.out.join("policy_final.safetensors"))?;
-                avg.write_atomic(&policy_path)?;
-            }
-            None => final_policy.write_atomic(&policy_path)?,
-        }
+        write_final_policy(&self.cfg, &self.out, self.ppo.iteration, &self.export()?)?;
         let png = log.finish()?;
         tracing::info!(policy = %policy_path.display(), plot = %png.display(), "training done");
         Ok(TrainOutcome {
@@ -658,6 +651,28 @@ pub fn averaged_policy(
         "policy.safetensors is the weight average of these save points"
     );
     Ok(Some(avg))
+}
+
+/// Write the run's `policy.safetensors` at the end of training: `last` (the last
+/// iteration's policy), or with `average_snapshots` the average of the last save points
+/// ([`averaged_policy`]), `last` then going to `policy_final.safetensors`. Returns the
+/// average when there is one (what `policy.safetensors` now holds instead of `last`).
+pub fn write_final_policy(
+    cfg: &TrainConfig,
+    out: &Path,
+    iteration: u64,
+    last: &PolicyFile,
+) -> Result<Option<PolicyFile>, RunnerError> {
+    let policy_path = out.join("policy.safetensors");
+    let avg = averaged_policy(cfg, out, iteration)?;
+    match &avg {
+        Some(avg) => {
+            last.write_atomic(out.join("policy_final.safetensors"))?;
+            avg.write_atomic(&policy_path)?;
+        }
+        None => last.write_atomic(&policy_path)?,
+    }
+    Ok(avg)
 }
 
 /// Write `policy` as `<out>/snapshots/policy_<iteration, 6 digits>.safetensors`
