@@ -69,6 +69,10 @@ pub struct CommandConfig {
     /// Table II). legged_gym zeroes small commands for the same reason. [0, 0, 0] (the
     /// default) draws no extra random number, so existing seeds replay unchanged.
     pub zero_prob: [f64; 3],
+    /// Outer integral loop on the command the policy sees (`deploy::feedback`; not in
+    /// the paper, off by default): the reward still scores the drawn command, the
+    /// observation carries command + trim. Used by `eval --command-feedback`.
+    pub feedback: Option<deploy::feedback::FeedbackConfig>,
 }
 
 /// A command curriculum on the policy version (Isaac Lab's `modify_command_ranges` on a
@@ -98,6 +102,7 @@ impl CommandConfig {
         resample_s: 5.0,
         curriculum: None,
         zero_prob: [0.0; 3],
+        feedback: None,
     };
     /// The paper's omnidirectional task: vx*, vy* ∈ [−1, 1] m/s, ωz* ∈ [−1, 1] rad/s.
     pub const OMNI: Self = Self {
@@ -107,6 +112,7 @@ impl CommandConfig {
         resample_s: 5.0,
         curriculum: None,
         zero_prob: [0.0; 3],
+        feedback: None,
     };
     /// The minimal-observation task: vx* = 0.5 only.
     pub const FIXED_HALF: Self = Self {
@@ -116,6 +122,7 @@ impl CommandConfig {
         resample_s: 5.0,
         curriculum: None,
         zero_prob: [0.0; 3],
+        feedback: None,
     };
 
     /// The (vx*, vy*, ωz*) ranges at policy version `version`.
@@ -444,6 +451,13 @@ impl EnvConfig {
                 self.command.zero_prob
             ),
         )?;
+        if let Some(f) = self.command.feedback {
+            check(
+                "command.feedback",
+                f.validate().is_ok(),
+                f.validate().err().map(|e| e.0).unwrap_or_default(),
+            )?;
+        }
         if let Some(c) = self.command.curriculum {
             check_range("command.curriculum.vx", c.vx, -3.0, 3.0)?;
             check_range("command.curriculum.vy", c.vy, -3.0, 3.0)?;

@@ -19,6 +19,7 @@ use crate::robot::RobotModel;
 use crate::sim::{BasePose, RobotState as SimState, Sim};
 use deploy::action::{CpgActionMap, JointPdActionMap, NUM_ACTIONS};
 use deploy::controller::{ActionMapping, Controller, ControllerConfig};
+use deploy::feedback::CommandFeedback;
 use deploy::foot::FootParams;
 use deploy::model::{LegGeometry, NOMINAL_JOINT_POS};
 use deploy::obs::{ObsInput, ObsLayout, ObsSpace, ObsTermSpec};
@@ -135,6 +136,19 @@ pub struct EnvState {
     push_countdown: u64,
     /// The ψ disturbance now (Hz; `cpg.psi_drift`, 0 without it).
     pub psi_drift: f64,
+    /// The outer integral loop on the command (`command.feedback`; None without it).
+    pub feedback: Option<CommandFeedback>,
+}
+
+impl EnvState {
+    /// The command the policy sees: the drawn command plus the feedback loop's trim
+    /// (the drawn command itself without `command.feedback`).
+    pub fn policy_command(&self) -> [f64; 3] {
+        match &self.feedback {
+            Some(f) => f.policy_command(self.command),
+            None => self.command,
+        }
+    }
 }
 
 /// Output buffers of one step for a range of environments (flat, row-major).
@@ -286,6 +300,7 @@ impl EnvBatch {
                     seed ^ ((first_index + i) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                 ),
                 command: [0.0; 3],
+                feedback: cfg.command.feedback.map(CommandFeedback::new),
                 step: 0,
                 params: EpisodeParams {
                     foot: ctrl_cfg.foot,
@@ -389,6 +404,9 @@ impl EnvBatch {
     fn sample_command(&mut self, i: usize) {
         let e = &mut self.envs[i];
         e.command = draw_command(&self.cfg.command, self.policy_version, &mut e.rng);
+        if let Some(f) = &mut e.feedback {
+            f.reset();
+        }
     }
 
     /// Reset environment `i`: sample the episode parameters, place the robot at the pose
@@ -502,7 +520,7 @@ impl EnvBatch {
         let inp = ObsInput {
             robot: &e.state,
             cpg: e.ctrl.cpg_state(),
-            command: e.command,
+            command: e.policy_command(),
             last_action: e.ctrl.last_action(),
             nominal_joint_pos: &NOMINAL_JOINT_POS,
             foot_h_gc: [e.ctrl.config.foot.h, e.ctrl.config.foot.g_c],
@@ -615,6 +633,10 @@ impl EnvBatch {
                 *acc += t;
             }
             e.vx_err_sum += (e.command[0] - e.state.base_lin_vel[0]).abs();
+            if let Some(f) = &mut e.feedback {
+                let (v, w) = (e.state.base_lin_vel, e.state.base_ang_vel);
+                f.update(e.command, [v[0], v[1], w[2]], pdt);
+            }
             e.prev_joint_vel = e.state.joint_vel;
             e.prev_action = *e.ctrl.last_action();
             e.step += 1;

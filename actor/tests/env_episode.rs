@@ -639,3 +639,97 @@ fn obs_extra_cpg_h_gc_is_each_robots_setpoint() {
     assert!((obs[plain] as f64 - (0.19 - 0.27) * 10.0).abs() < 1e-5);
     assert!((obs[plain + 1] as f64 - (0.12 - 0.095) * 20.0).abs() < 1e-5);
 }
+
+/// `command.feedback`: the policy's observation carries command + trim, the trim is the
+/// clamped integral of k·(command − measured)·dt over the robot's own states, and the
+/// physics and the reward (scored against the drawn command) are untouched — with the
+/// same actions the batch with the loop steps bit for bit like the one without.
+#[test]
+fn command_feedback_trims_only_the_observed_command() {
+    let open = EnvConfig {
+        command: CommandConfig {
+            vx: [0.3, 0.3],
+            yaw_rate: [0.4, 0.4],
+            ..CommandConfig::FORWARD
+        },
+        ..EnvConfig::default()
+    };
+    let fb = deploy::feedback::FeedbackConfig {
+        k_i: [1.0, 0.5, 2.0],
+        b_max: [0.3, 0.3, 0.05],
+        reset_on_change: 0.05,
+    };
+    let mut closed = open.clone();
+    closed.command.feedback = Some(fb);
+    let n = 2;
+    let mut a = EnvBatch::new(Arc::new(open), model(), n, 0, 9);
+    let mut b = EnvBatch::new(Arc::new(closed), model(), n, 0, 9);
+    let d = a.obs_dim();
+    let (mut ba, mut bb) = (bufs(n, d), bufs(n, d));
+    // The open-loop trot (the zero network's setpoints): it walks at ≈ 0.5 m/s, so the
+    // vx trim winds down to its limit.
+    let u = CpgActionMap::PAPER.unmap(&CpgSetpoints {
+        mu: [1.5; 4],
+        omega_hz: [2.25; 4],
+        psi_hz: [0.0; 4],
+    });
+    let act: Vec<f32> = (0..n).flat_map(|_| u).collect();
+    let (mut ea, mut eb) = (Vec::new(), Vec::new());
+    let pdt = EnvConfig::default().policy_dt();
+    let mut expect = vec![[0.0f64; 3]; n];
+    // The command is the first term of obs_full, scaled by (2, 2, 0.25).
+    let scale = [2.0f64, 2.0, 0.25];
+    for _ in 0..300 {
+        step!(a, &act, ba, &mut ea);
+        step!(b, &act, bb, &mut eb);
+        assert_eq!(ba.reward, bb.reward);
+        assert_eq!(ba.terminated, bb.terminated);
+        for i in 0..n {
+            let e = &b.envs[i];
+            let v = e.state.base_lin_vel;
+            let m = [v[0], v[1], e.state.base_ang_vel[2]];
+            for k in 0..3 {
+                expect[i][k] = (expect[i][k] + fb.k_i[k] * (e.command[k] - m[k]) * pdt)
+                    .clamp(-fb.b_max[k], fb.b_max[k]);
+            }
+            let trim = e.feedback.as_ref().unwrap().trim();
+            for k in 0..3 {
+                assert!(
+                    (trim[k] - expect[i][k]).abs() < 1e-12,
+                    "{trim:?} {:?}",
+                    expect[i]
+                );
+                let (oa, ob) = (ba.obs[i * d + k] as f64, bb.obs[i * d + k] as f64);
+                assert!(
+                    (ob - oa - scale[k] * trim[k]).abs() < 1e-5,
+                    "obs {oa} {ob} trim {trim:?}"
+                );
+            }
+            // Every other observation entry is the same.
+            assert_eq!(
+                ba.obs[i * d + 3..(i + 1) * d],
+                bb.obs[i * d + 3..(i + 1) * d]
+            );
+        }
+    }
+    let trim = b.envs[0].feedback.as_ref().unwrap().trim();
+    assert_eq!(
+        trim[0], -0.3,
+        "walking faster than 0.3 m/s trims vx down: {trim:?}"
+    );
+    assert!(trim[2].abs() <= 0.05, "the yaw trim's limit: {trim:?}");
+}
+
+#[test]
+fn command_feedback_config_is_validated() {
+    let e = EnvConfig::from_toml_str("[command.feedback]\nk_i = [1.0, 1.0, -1.0]\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("command.feedback"), "{e}");
+    let e = EnvConfig::from_toml_str("[command.feedback]\ngain = 1.0\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gain"), "{e}");
+    let c = EnvConfig::from_toml_str("[command.feedback]\nk_i = [0.0, 0.0, 1.0]\n").unwrap();
+    assert_eq!(c.command.feedback.unwrap().b_max, [0.3; 3]);
+}

@@ -6,7 +6,9 @@
 //! - stand up from Passive to the standing pose;
 //! - run a random-weight policy for 2 s without faults; change h 0.30 → 0.20 → 0.30 while
 //!   running: the commanded foot z and the trunk height follow, the robot does not fall;
-//! - every fault → Damping; latency measured from the injection to the transition.
+//! - every fault → Damping; latency measured from the injection to the transition;
+//! - the shipped omni policy turning on command through the robot runtime, with and
+//!   without the command feedback loop (`deploy::feedback`).
 
 mod common;
 
@@ -31,8 +33,11 @@ struct Rig {
 
 impl Rig {
     fn start(cfg: RuntimeConfig) -> Self {
+        Self::start_with(cfg, common::random_policy(7))
+    }
+
+    fn start_with(cfg: RuntimeConfig, policy: deploy::policy::PolicyFile) -> Self {
         let sim = common::SimProc::spawn(true, 10);
-        let policy = common::random_policy(7);
         let driver = UdpDriver::new(sim.addr, "127.0.0.1:0".parse().unwrap()).unwrap();
         let (cmd, src) = ChannelCommands::new();
         let (rt, worker, shared) =
@@ -355,4 +360,88 @@ fn fault_operator_stop() {
     });
     assert_eq!(r.ev.tr.reason, Reason::Fault(Fault::OperatorStop));
     assert!(r.wall.as_secs_f64() < 10.0 * MS, "{:?}", r.wall);
+}
+
+/// Run a shipped policy through the robot runtime (estimator velocity, gyro yaw rate,
+/// UDP to `sim-a1`) on `command` for 10 s: the ground truth's mean body-frame (vx, vy,
+/// ωz) over the last 6 s, whether it fell, and the transitions.
+fn walk_shipped(
+    file: &str,
+    command: [f64; 3],
+    feedback: Option<deploy::feedback::FeedbackConfig>,
+) -> ([f64; 3], bool, Vec<String>) {
+    let mut cfg = fast_cfg();
+    cfg.safety.state_timeout_s = 0.5;
+    cfg.safety.policy_timeout_periods = 50.0;
+    cfg.feedback = feedback;
+    let path = std::path::Path::new("configs/policies").join(file);
+    let policy = deploy::policy::PolicyFile::load(actor::resolve_path(&path)).unwrap();
+    let rig = Rig::start_with(cfg, policy);
+    rig.cmd.send(Command::Velocity(command)).unwrap();
+    rig.wait_mode(Mode::Policy, 3.0);
+    let t0 = rig.sim.last_truth().map_or(0.0, |t| t.t);
+    while rig.sim.last_truth().map_or(0.0, |t| t.t) < t0 + 10.0
+        && rig.shared.status().mode == Mode::Policy
+    {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let trs: Vec<String> = rig
+        .shared
+        .transitions()
+        .iter()
+        .map(|t| t.tr.to_string())
+        .collect();
+    let truth = rig.sim.truth.lock().unwrap().clone();
+    let w: Vec<&common::Truth> = truth
+        .iter()
+        .filter(|t| t.t > t0 + 4.0 && t.t <= t0 + 10.0)
+        .collect();
+    let n = w.len().max(1) as f64;
+    let v = [
+        w.iter().map(|t| t.vel_body[0]).sum::<f64>() / n,
+        w.iter().map(|t| t.vel_body[1]).sum::<f64>() / n,
+        w.iter().map(|t| t.ang_vel[2]).sum::<f64>() / n,
+    ];
+    let fell = truth.iter().any(|t| t.fallen);
+    rig.stop();
+    (v, fell, trs)
+}
+
+fn no_fault(trs: &[String]) -> bool {
+    !trs.iter().any(|t| t.contains("damping"))
+}
+
+/// The shipped forward policy walks through the robot runtime as in `eval` (0.49 m/s):
+/// the runtime starts the oscillators at the trot's phase offsets, as training does
+/// (θ = 0 on every leg, the earlier start, pitched the robot over within 0.5 s).
+#[test]
+fn shipped_forward_policy_walks_through_the_robot_runtime() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (v, fell, trs) = walk_shipped("forward_full.safetensors", [0.5, 0.0, 0.0], None);
+    eprintln!("forward_full, vx* 0.5 through the runtime: v {v:.3?}, {trs:?}");
+    assert!(!fell && no_fault(&trs), "{trs:?}");
+    assert!(v[0] > 0.4 && v[0] < 0.6, "vx {}", v[0]);
+    assert!(v[2].abs() < 0.2, "yaw rate {}", v[2]);
+}
+
+/// The shipped omni policy turns short of ωz* = 0.6 (eval: 0.48 rad/s); the command
+/// feedback on the yaw rate (the gyroscope: k_yaw 1/s, no linear-velocity loop, whose
+/// measurement would be the estimator's) closes the gap on the robot runtime.
+#[test]
+fn command_feedback_closes_the_turn_on_the_robot_runtime() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (open, fell_o, trs_o) = walk_shipped("omni_full.safetensors", [0.0, 0.0, 0.6], None);
+    let fb = deploy::feedback::FeedbackConfig::with_gains(0.0, 1.0);
+    let (closed, fell_c, trs_c) = walk_shipped("omni_full.safetensors", [0.0, 0.0, 0.6], Some(fb));
+    eprintln!(
+        "omni_full, ωz* 0.6 through the runtime: v {open:.3?} without feedback, {closed:.3?} with"
+    );
+    assert!(!fell_o && no_fault(&trs_o), "{trs_o:?}");
+    assert!(!fell_c && no_fault(&trs_c), "{trs_c:?}");
+    assert!(open[2] < 0.56, "turn without feedback {}", open[2]);
+    assert!(
+        (closed[2] - 0.6).abs() < 0.05,
+        "turn with feedback {}",
+        closed[2]
+    );
 }

@@ -78,6 +78,22 @@ impl Default for CpgState {
     }
 }
 
+impl CpgState {
+    /// The state the robot starts walking from: r = 1 (no step, the feet at the
+    /// standing pose), φ = 0, and the trot's phase offsets θ = (0, π, π, 0) for
+    /// (FR, FL, RR, RL) — diagonal pairs in phase, one member of the training
+    /// distribution of initial states (actor `cpg.init_phase = "trot"`, θ₀ = 0). With
+    /// sin θ = 0 every foot is at z = −h, so the switch from standing is continuous; θ = 0
+    /// on every leg instead (the [`Default`]) is a pronk start the policies never saw in
+    /// training.
+    pub fn trot_start() -> Self {
+        Self {
+            theta: [0.0, PI, PI, 0.0],
+            ..Self::default()
+        }
+    }
+}
+
 /// Wrap an angle to [0, 2π).
 #[inline]
 pub fn wrap_2pi(x: f64) -> f64 {

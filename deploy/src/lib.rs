@@ -20,6 +20,7 @@
 //! - [`safety`]: the Passive → StandUp → Policy → Damping state machine and its faults;
 //! - [`estimator`]: base-velocity Kalman filter (IMU + leg kinematics);
 //! - [`command`]: operator commands (velocity, h, g_c, requests) and their sources;
+//! - [`feedback`]: the optional outer integral loop on the velocity command;
 //! - [`signing`]: Ed25519 policy signatures;
 //! - [`runlog`]: the per-run MCAP log written off the real-time thread;
 //! - [`net`]: the zenoh link (signed policy subscription, the command key).
@@ -34,6 +35,7 @@ pub mod controller;
 pub mod coupled;
 pub mod cpg;
 pub mod estimator;
+pub mod feedback;
 pub mod foot;
 pub mod kinematics;
 pub mod model;

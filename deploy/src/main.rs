@@ -181,6 +181,12 @@ struct RunArgs {
     /// Stand-up ramp (s).
     #[arg(long, default_value_t = 2.0)]
     stand_up_s: f64,
+    /// Outer integral loop on the velocity command (not in the paper; off by default):
+    /// the policy sees command + trim, ḃ = k (command − measured), with the estimator's
+    /// velocity and the gyro's yaw rate, |b| ≤ B_MAX (default 0.3). `K_LIN,K_YAW[,B_MAX]`
+    /// in 1/s, e.g. `1,1` (docs/results.md, section 2d).
+    #[arg(long = "command-feedback", value_name = "K_LIN,K_YAW[,B_MAX]")]
+    command_feedback: Option<String>,
 }
 
 static CTRL_C: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
@@ -309,6 +315,13 @@ fn feed_policies(link: &RobotLink, shared: &runtime::Shared, mut current_sha: St
 }
 
 fn run(a: RunArgs) -> Result<()> {
+    // Bad flags fail before anything is opened or awaited.
+    let feedback = a
+        .command_feedback
+        .as_deref()
+        .map(deploy::feedback::FeedbackConfig::parse)
+        .transpose()
+        .context("--command-feedback")?;
     let log = match &a.log {
         Some(p) => Some(RunLog::create(p, 8192).with_context(|| format!("log {}", p.display()))?),
         None => None,
@@ -358,6 +371,7 @@ fn run(a: RunArgs) -> Result<()> {
     let mut cfg = RuntimeConfig {
         autostart: a.autostart,
         max_seconds: a.seconds,
+        feedback,
         ..RuntimeConfig::default()
     };
     cfg.safety.max_tilt = a.max_tilt;

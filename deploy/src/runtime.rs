@@ -42,6 +42,7 @@ use crate::command::{Command, CommandLimits, CommandSource};
 use crate::controller::{ActionMapping, Controller, ControllerConfig};
 use crate::cpg::{CpgSetpoints, CpgState};
 use crate::estimator::{Estimate, Estimator, EstimatorConfig, EstimatorInput};
+use crate::feedback::{CommandFeedback, FeedbackConfig};
 use crate::kinematics::LegKinematics;
 use crate::model::LegGeometry;
 use crate::obs::{ObsInput, ObsLayout};
@@ -207,6 +208,8 @@ struct PolicyInput {
     last_action: [f32; NUM_ACTIONS],
     /// The foot mapping's h and g_c at that moment (the user may change them).
     foot_h_gc: [f64; 2],
+    /// The safety FSM is in Policy (the command feedback integrates only then).
+    walking: bool,
 }
 
 /// Output of one policy step.
@@ -403,6 +406,11 @@ pub struct RuntimeConfig {
     /// a step in h is a step in every joint target (10 cm ≈ 0.5 rad at the knee, which
     /// trips the torque check and jolts the robot).
     pub foot_rate: f64,
+    /// Outer integral loop on the velocity command ([`crate::feedback`], not in the
+    /// paper; None = off): the policy thread feeds the network command + trim, with the
+    /// estimator's velocity and the gyroscope's yaw rate as the measurement, reset
+    /// whenever the robot is not walking, the result clamped to `limits`.
+    pub feedback: Option<FeedbackConfig>,
 }
 
 impl Default for RuntimeConfig {
@@ -415,6 +423,7 @@ impl Default for RuntimeConfig {
             autostart: false,
             max_seconds: None,
             foot_rate: 0.1,
+            feedback: None,
         }
     }
 }
@@ -473,6 +482,10 @@ pub struct PolicyWorker {
     log: Option<LogSink>,
     last_in: u64,
     seq: u64,
+    /// The command feedback loop (None = off) and the input time of its last update.
+    feedback: Option<CommandFeedback>,
+    feedback_t: Option<f64>,
+    limits: CommandLimits,
     /// Inference time (µs).
     pub inference: Histogram,
 }
@@ -558,6 +571,7 @@ pub fn build<D: RobotDriver>(
         command: [0.0; 3],
         last_action: [0.0; NUM_ACTIONS],
         foot_h_gc: [config.foot.h, config.foot.g_c],
+        walking: false,
     };
     let status = Status {
         t: 0.0,
@@ -593,6 +607,12 @@ pub fn build<D: RobotDriver>(
         log: Mutex::new(log.clone()),
     });
     let dt = 1.0 / ctl.pd_hz as f64;
+    if let Some(f) = &cfg.feedback {
+        f.validate()
+            .map_err(|e| RuntimeError::Config(e.to_string()))?;
+        info!(k_i = ?f.k_i, b_max = ?f.b_max, "command feedback on");
+    }
+    let (feedback, limits) = (cfg.feedback.map(CommandFeedback::new), cfg.limits);
     let mut cmd = LowCmd::init_cmd_data();
     for m in cmd.motor_cmd.iter_mut().skip(NUM_JOINTS) {
         m.mode = 0;
@@ -649,12 +669,44 @@ pub fn build<D: RobotDriver>(
         log,
         last_in: 0,
         seq: 0,
+        feedback,
+        feedback_t: None,
+        limits,
         inference: Histogram::new(20_000),
     };
     Ok((rt, worker, shared))
 }
 
 impl PolicyWorker {
+    /// The command the network sees: the operator's, or with the feedback loop on and
+    /// the robot walking, the operator's + the loop's trim (clamped to the limits).
+    fn policy_command(&mut self, inp: &PolicyInput) -> [f64; 3] {
+        let Some(f) = &mut self.feedback else {
+            return inp.command;
+        };
+        if !inp.walking {
+            f.reset();
+            self.feedback_t = None;
+            return inp.command;
+        }
+        // One policy period nominally; a stalled or late step integrates at most 50 ms.
+        let dt = self
+            .feedback_t
+            .map_or(0.0, |t0| (inp.t - t0).clamp(0.0, 0.05));
+        self.feedback_t = Some(inp.t);
+        let (v, w) = (inp.robot.base_lin_vel, inp.robot.base_ang_vel);
+        let c = f.update(inp.command, [v[0], v[1], w[2]], dt);
+        match self.limits.clamp(Command::Velocity(c)) {
+            Command::Velocity(c) => c,
+            _ => inp.command,
+        }
+    }
+
+    /// The command feedback's current trim (vx, vy, ωz); None when it is off.
+    pub fn feedback_trim(&self) -> Option<[f64; 3]> {
+        self.feedback.as_ref().map(|f| f.trim())
+    }
+
     /// One policy step on the newest input. Returns false when there was no new input or
     /// the policy is stalled (fault injection).
     pub fn step(&mut self) -> bool {
@@ -684,10 +736,11 @@ impl PolicyWorker {
         }
         self.last_in = inp.seq;
         let t0 = Instant::now();
+        let command = self.policy_command(&inp);
         let oi = ObsInput {
             robot: &inp.robot,
             cpg: &inp.cpg,
-            command: inp.command,
+            command,
             last_action: &inp.last_action,
             nominal_joint_pos: &self.nominal,
             foot_h_gc: inp.foot_h_gc,
@@ -789,7 +842,7 @@ impl<D: RobotDriver> Runtime<D> {
             Mode::Policy => {
                 self.controller.reset_episode();
                 if let Some(c) = self.controller.cpg_mut() {
-                    let s = CpgState::default();
+                    let s = CpgState::trot_start();
                     c.reset(s.r, s.theta, s.phi);
                     c.set_setpoints(CpgSetpoints::STAND);
                 }
@@ -1119,6 +1172,7 @@ impl<D: RobotDriver> Runtime<D> {
                     self.controller.config.foot.h,
                     self.controller.config.foot.g_c,
                 ],
+                walking: self.safety.mode() == Mode::Policy,
             };
         }
         let foot_z_cmd = std::array::from_fn(|l| {

@@ -114,6 +114,11 @@ pub struct EvalSpec {
     /// for this gait if `reward_command` had been asked for. None = `command`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reward_command: Option<[f64; 3]>,
+    /// The outer integral loop on the command (`deploy::feedback`, not in the paper):
+    /// the policy sees command + trim, the figures and the reward are against
+    /// `command`. None = the base config's `command.feedback` (normally off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedback: Option<deploy::feedback::FeedbackConfig>,
 }
 
 impl Default for EvalSpec {
@@ -132,6 +137,7 @@ impl Default for EvalSpec {
             record: false,
             action_std: Vec::new(),
             reward_command: None,
+            feedback: None,
         }
     }
 }
@@ -165,6 +171,13 @@ pub struct SeedResult {
     pub reward_per_step: f64,
     /// Each weighted term per step, in [`RewardSummary::terms`]' order.
     pub reward_terms: Vec<f64>,
+    /// Root-mean-square tracking error over the window, per policy step (vx, vy, ωz
+    /// against the command): the bias and the stride's velocity ripple together.
+    pub rms_error: [f64; 3],
+    /// Mean trim of the command feedback over the window (vx, vy, ωz; what was added to
+    /// the command the policy saw); None without `feedback`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trim: Option<[f64; 3]>,
 }
 
 /// The training reward over the measurement window: what the policy was optimized for,
@@ -219,6 +232,12 @@ pub struct EvalResult {
     pub phi: Option<[f64; NUM_LEGS]>,
     /// The training reward over the window.
     pub reward: RewardSummary,
+    /// RMS tracking error per step (vx, vy, ωz), mean over the seeds that did not fall.
+    pub rms_error: [f64; 3],
+    /// Mean command-feedback trim (vx, vy, ωz) over the window and the seeds that did
+    /// not fall; None without feedback.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trim: Option<[f64; 3]>,
     /// Wall-clock seconds of the evaluation.
     pub wall_s: f64,
     /// Per seed.
@@ -324,6 +343,9 @@ pub fn env_config_for(
     // do not apply.
     cfg.command.curriculum = None;
     cfg.command.zero_prob = [0.0; 3];
+    if spec.feedback.is_some() {
+        cfg.command.feedback = spec.feedback;
+    }
     cfg.command.resample_s = spec.duration_s + 10.0;
     cfg.episode_s = spec.duration_s + 10.0;
     cfg.eval_load_kg = spec.load_kg;
@@ -378,6 +400,10 @@ struct Acc {
     /// Σ reward, and Σ of each weighted term.
     reward: f64,
     terms: [f64; MAX_TERMS],
+    /// Σ command-feedback trim.
+    trim: [f64; 3],
+    /// Σ squared tracking error (vx, vy, ωz).
+    err2: [f64; 3],
 }
 
 /// Circular mean of unit vectors summed as (Σ cos, Σ sin): the angle in (−π, π].
@@ -532,6 +558,12 @@ pub fn evaluate(
             a.vx += s.base_lin_vel[0];
             a.vy += s.base_lin_vel[1];
             a.wz += s.base_ang_vel[2];
+            for (k, v) in [s.base_lin_vel[0], s.base_lin_vel[1], s.base_ang_vel[2]]
+                .into_iter()
+                .enumerate()
+            {
+                a.err2[k] += (v - spec.command[k]).powi(2);
+            }
             a.height += s.base_pos[2];
             let power: f64 = (0..NUM_JOINTS)
                 .map(|j| (e.state.joint_tau[j] * s.joint_vel[j]).abs())
@@ -541,6 +573,11 @@ pub fn evaluate(
                 a.start_xy = Some([s.base_pos[0], s.base_pos[1]]);
             }
             a.end_xy = [s.base_pos[0], s.base_pos[1]];
+            if let Some(f) = &e.feedback {
+                for (t, b) in a.trim.iter_mut().zip(f.trim()) {
+                    *t += b;
+                }
+            }
             for (cs, phi) in a.phi_cs.iter_mut().zip(e.ctrl.cpg_state().phi) {
                 cs[0] += phi.cos();
                 cs[1] += phi.sin();
@@ -599,6 +636,8 @@ pub fn evaluate(
                     .iter()
                     .map(|t| nan_if(t / m))
                     .collect(),
+                rms_error: a.err2.map(|e| nan_if((e / m).sqrt())),
+                trim: cfg.command.feedback.map(|_| a.trim.map(|t| nan_if(t / m))),
             }
         })
         .collect();
@@ -645,6 +684,25 @@ pub fn evaluate(
             })
         }),
         reward,
+        rms_error: std::array::from_fn(|k| {
+            mean_std(
+                &ok.iter()
+                    .map(|s| s.rms_error[k])
+                    .filter(|x| x.is_finite())
+                    .collect::<Vec<_>>(),
+            )
+            .0
+        }),
+        trim: cfg.command.feedback.map(|_| {
+            std::array::from_fn(|k| {
+                mean_std(
+                    &ok.iter()
+                        .filter_map(|s| s.trim.map(|t| t[k]))
+                        .collect::<Vec<_>>(),
+                )
+                .0
+            })
+        }),
         wall_s: t0.elapsed().as_secs_f64(),
         per_seed,
     };
@@ -696,7 +754,10 @@ pub fn table_row(r: &EvalResult) -> String {
         r.phi.map_or_else(
             || "-".to_string(),
             |p| format!("{:+.2} {:+.2} {:+.2} {:+.2}", p[0], p[1], p[2], p[3])
-        )
+        ) + &r.trim.map_or_else(String::new, |b| format!(
+            " | trim {:+.3} {:+.3} {:+.3}",
+            b[0], b[1], b[2]
+        ))
     )
 }
 

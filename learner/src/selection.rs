@@ -135,6 +135,7 @@ impl SelectionConfig {
             record: false,
             action_std: Vec::new(),
             reward_command: None,
+            feedback: None,
         }
     }
 

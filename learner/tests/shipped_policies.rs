@@ -220,3 +220,47 @@ fn omni_full_tracks_table_ii_better_than_standing_still() {
         }
     }
 }
+
+/// Result 3 with the command feedback (`deploy::feedback`, not in the paper): the same
+/// file with an integral loop on the yaw rate only (k_yaw 1/s; the gyroscope on the
+/// robot) meets Table II's criterion — every commanded component within 0.05 of the
+/// command, 10 seeds × 20 s, no fall (measured: 0.514; 0.497; 0.527, 0.479; 0.598).
+/// Without it the turn is 0.481 for 0.6 (the test above).
+#[test]
+fn omni_full_with_yaw_feedback_meets_table_ii() {
+    let p = shipped("omni_full.safetensors");
+    let fb = deploy::feedback::FeedbackConfig::with_gains(0.0, 1.0);
+    for command in [
+        [0.5, 0.0, 0.0],
+        [0.0, 0.5, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.0, 0.0, 0.6],
+    ] {
+        let spec = EvalSpec {
+            command,
+            feedback: Some(fb),
+            ..EvalSpec::default()
+        };
+        let (r, _) = learner::eval::evaluate(&p, &EnvConfig::default(), &spec).expect("eval");
+        let v = [r.vx, r.vy, r.wz];
+        eprintln!(
+            "{command:?} with yaw feedback: v {v:.3?}, trim {:.3?}, falls {}",
+            r.trim, r.falls
+        );
+        assert_eq!(r.falls, 0, "{command:?}: {r:#?}");
+        for k in 0..3 {
+            if command[k] != 0.0 {
+                assert!(
+                    (v[k] - command[k]).abs() < 0.05,
+                    "{command:?}, component {k}: {:.3}",
+                    v[k]
+                );
+            }
+        }
+        assert!(
+            r.wz.abs() < 0.05 || command[2] != 0.0,
+            "{command:?}: heading drift {}",
+            r.wz
+        );
+    }
+}

@@ -96,6 +96,12 @@ struct Cli {
         value_name = "VX,VY,WZ"
     )]
     reward_command: Option<String>,
+    /// Close an outer integral loop on the velocity command (`deploy::feedback`, not in
+    /// the paper): the policy sees command + trim with ḃ = k (command − measured),
+    /// |b| ≤ B_MAX (default 0.3); the figures and the reward stay against the command.
+    /// `K_LIN,K_YAW[,B_MAX]` in 1/s, e.g. `1,1`.
+    #[arg(long = "command-feedback", value_name = "K_LIN,K_YAW[,B_MAX]")]
+    command_feedback: Option<String>,
     /// Keep the training randomization on.
     #[arg(long)]
     randomize: bool,
@@ -258,6 +264,11 @@ fn main() -> Result<()> {
         },
         None => None,
     };
+    let feedback = cli
+        .command_feedback
+        .as_deref()
+        .map(deploy::feedback::FeedbackConfig::parse)
+        .transpose()?;
     let mut specs = Vec::new();
     for c in &commands {
         for &l in &loads {
@@ -274,6 +285,7 @@ fn main() -> Result<()> {
                 randomize: cli.randomize,
                 action_std: cli.action_std.clone(),
                 reward_command,
+                feedback,
                 record: specs.is_empty() && !cli.no_plots,
             });
         }
