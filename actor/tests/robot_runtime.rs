@@ -445,3 +445,43 @@ fn command_feedback_closes_the_turn_on_the_robot_runtime() {
         closed[2]
     );
 }
+
+/// Measurement, not a check (`cargo test --release -p actor --test robot_runtime --
+/// --ignored --nocapture`): every shipped policy through the robot runtime against
+/// `sim-a1` (estimator velocity, UDP, the runtime's own clock), 10 s per command, with
+/// and without the yaw-rate feedback; one JSON line per run (docs/results.md).
+#[test]
+#[ignore]
+fn shipped_policies_through_the_runtime_table() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let forward = [[0.5, 0.0, 0.0]];
+    let table_ii = [
+        [0.5, 0.0, 0.0],
+        [0.0, 0.5, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.0, 0.0, 0.6],
+    ];
+    let runs: [(&str, &[[f64; 3]]); 6] = [
+        ("forward_full.safetensors", &forward),
+        ("forward_full_rand.safetensors", &forward),
+        ("forward_medium.safetensors", &forward),
+        ("forward_minimal.safetensors", &forward),
+        ("jointpd_special.safetensors", &forward),
+        ("omni_full.safetensors", &table_ii),
+    ];
+    for (file, commands) in runs {
+        for &c in commands {
+            for k_yaw in [0.0, 1.0] {
+                let fb =
+                    (k_yaw > 0.0).then(|| deploy::feedback::FeedbackConfig::with_gains(0.0, k_yaw));
+                let (v, fell, trs) = walk_shipped(file, c, fb);
+                let fault = trs.iter().find(|t| t.contains("damping")).cloned();
+                println!(
+                    "{}",
+                    serde_json::json!({"bench": "runtime_walk", "policy": file, "command": c,
+                        "k_yaw": k_yaw, "v": v, "fell": fell, "fault": fault})
+                );
+            }
+        }
+    }
+}
