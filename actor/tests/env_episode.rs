@@ -658,6 +658,7 @@ fn command_feedback_trims_only_the_observed_command() {
         k_i: [1.0, 0.5, 2.0],
         b_max: [0.3, 0.3, 0.05],
         reset_on_change: 0.05,
+        c_max: [1.0; 3],
     };
     let mut closed = open.clone();
     closed.command.feedback = Some(fb);

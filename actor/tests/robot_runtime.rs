@@ -470,16 +470,23 @@ fn shipped_policies_through_the_runtime_table() {
         ("omni_full.safetensors", &table_ii),
     ];
     for (file, commands) in runs {
+        let omni = file.starts_with("omni");
+        // The loops each policy can use: yaw only, and the axes it was trained on.
+        let loops: [&str; 3] = if omni {
+            ["", "0,0,1", "1,1,1"]
+        } else {
+            ["", "0,0,1", "1,0,0"]
+        };
         for &c in commands {
-            for k_yaw in [0.0, 1.0] {
+            for l in loops {
                 let fb =
-                    (k_yaw > 0.0).then(|| deploy::feedback::FeedbackConfig::with_gains(0.0, k_yaw));
+                    (!l.is_empty()).then(|| deploy::feedback::FeedbackConfig::parse(l).unwrap());
                 let (v, fell, trs) = walk_shipped(file, c, fb);
                 let fault = trs.iter().find(|t| t.contains("damping")).cloned();
                 println!(
                     "{}",
                     serde_json::json!({"bench": "runtime_walk", "policy": file, "command": c,
-                        "k_yaw": k_yaw, "v": v, "fell": fell, "fault": fault})
+                        "feedback": l, "v": v, "fell": fell, "fault": fault})
                 );
             }
         }

@@ -16,7 +16,11 @@
 //! component by more than `reset_on_change`), because the bias belongs to one command;
 //! the caller also resets it whenever the policy is not walking. Clamping `b` is the
 //! anti-windup (a fall or a command the robot cannot reach does not wind it up beyond
-//! `b_max`); the caller clamps `c + b` to the trained command ranges.
+//! `b_max`), and `c + b` is clamped to ±`c_max` (the trained command box; the robot
+//! process also clamps it to its [`crate::command::CommandLimits`]).
+//!
+//! Use it only on axes the policy was trained to follow: a yaw trim fed to a policy
+//! trained with ωz* = 0 is an input it never saw (docs/results.md, section 2e).
 //!
 //! Pure arithmetic, no I/O, no allocation: [`CommandFeedback::update`] once per policy
 //! step.
@@ -36,6 +40,10 @@ pub struct FeedbackConfig {
     /// A jump of the operator's command by more than this (any component) resets the
     /// trim.
     pub reset_on_change: f64,
+    /// The command the policy sees is clamped to ±c_max per axis (the paper's
+    /// omnidirectional box, [−1, 1]³, by default): the trim never asks for more than
+    /// the policy was trained on.
+    pub c_max: [f64; 3],
 }
 
 impl Default for FeedbackConfig {
@@ -47,6 +55,7 @@ impl Default for FeedbackConfig {
             k_i: [1.0; 3],
             b_max: [0.3; 3],
             reset_on_change: 0.05,
+            c_max: [1.0; 3],
         }
     }
 }
@@ -65,8 +74,8 @@ impl FeedbackConfig {
         }
     }
 
-    /// Parse the command-line form `K_LIN,K_YAW[,B_MAX]` (1/s, 1/s, and one limit for
-    /// every axis), validated.
+    /// Parse the command-line form `K_VX,K_VY,K_YAW[,B_MAX]` (1/s per axis, and one
+    /// limit for every axis), validated: `0,0,1` is a yaw-rate loop alone.
     pub fn parse(s: &str) -> Result<Self, FeedbackError> {
         let v: Vec<f64> = s
             .split(',')
@@ -74,14 +83,17 @@ impl FeedbackConfig {
             .collect::<Result<_, _>>()
             .map_err(|e| FeedbackError(format!("{s:?}: {e}")))?;
         let mut f = match v.as_slice() {
-            [k_lin, k_yaw] | [k_lin, k_yaw, _] => Self::with_gains(*k_lin, *k_yaw),
+            [kx, ky, kw] | [kx, ky, kw, _] => Self {
+                k_i: [*kx, *ky, *kw],
+                ..Self::default()
+            },
             _ => {
                 return Err(FeedbackError(format!(
-                    "{s:?}: expected K_LIN,K_YAW[,B_MAX]"
+                    "{s:?}: expected K_VX,K_VY,K_YAW[,B_MAX]"
                 )))
             }
         };
-        if let [_, _, b] = v.as_slice() {
+        if let [_, _, _, b] = v.as_slice() {
             f.b_max = [*b; 3];
         }
         f.validate()?;
@@ -90,7 +102,11 @@ impl FeedbackConfig {
 
     /// Gains and limits finite and ≥ 0, the reset threshold > 0.
     pub fn validate(&self) -> Result<(), FeedbackError> {
-        for (name, v) in [("k_i", self.k_i), ("b_max", self.b_max)] {
+        for (name, v) in [
+            ("k_i", self.k_i),
+            ("b_max", self.b_max),
+            ("c_max", self.c_max),
+        ] {
             if v.iter().any(|x| !x.is_finite() || *x < 0.0) {
                 return Err(FeedbackError(format!(
                     "{name} must be finite and >= 0, got {v:?}"
@@ -137,9 +153,13 @@ impl CommandFeedback {
         self.b
     }
 
-    /// The command the policy sees with the current trim, without integrating.
+    /// The command the policy sees with the current trim (clamped to ±c_max), without
+    /// integrating.
     pub fn policy_command(&self, command: [f64; 3]) -> [f64; 3] {
-        std::array::from_fn(|k| command[k] + self.b[k])
+        std::array::from_fn(|k| {
+            let m = self.config.c_max[k];
+            (command[k] + self.b[k]).clamp(-m, m)
+        })
     }
 
     /// One policy step of `dt` seconds: reset on a command jump, integrate the error
@@ -206,6 +226,7 @@ mod tests {
             k_i: [1.0, 1.0, 2.0],
             b_max: [0.1, 0.1, 0.2],
             reset_on_change: 0.05,
+            c_max: [1.0, 1.0, 0.7],
         };
         let mut f = CommandFeedback::new(cfg);
         // A robot that does not move: the trim winds up to its limit, no further.
@@ -213,7 +234,8 @@ mod tests {
             f.update([0.5, -0.5, 0.6], [0.0; 3], 0.01);
         }
         assert_eq!(f.trim(), [0.1, -0.1, 0.2]);
-        assert_eq!(f.policy_command([0.5, -0.5, 0.6]), [0.6, -0.6, 0.8]);
+        // ωz* 0.6 + 0.2 is clamped to c_max 0.7.
+        assert_eq!(f.policy_command([0.5, -0.5, 0.6]), [0.6, -0.6, 0.7]);
         // A small command change keeps it; a jump resets and integrates afresh.
         f.update([0.52, -0.5, 0.6], [0.0; 3], 0.01);
         assert_eq!(f.trim(), [0.1, -0.1, 0.2]);
@@ -259,11 +281,12 @@ mod tests {
             assert!(bad.validate().is_err(), "{bad:?}");
         }
         assert_eq!(
-            FeedbackConfig::parse("0.5, 2").unwrap(),
+            FeedbackConfig::parse("0.5, 0.5, 2").unwrap(),
             FeedbackConfig::with_gains(0.5, 2.0)
         );
-        assert_eq!(FeedbackConfig::parse("1,1,0.2").unwrap().b_max, [0.2; 3]);
-        for bad in ["1", "1,x", "1,1,1,1", "-1,1", "1,1,nan"] {
+        assert_eq!(FeedbackConfig::parse("1,0,1").unwrap().k_i, [1.0, 0.0, 1.0]);
+        assert_eq!(FeedbackConfig::parse("1,1,1,0.2").unwrap().b_max, [0.2; 3]);
+        for bad in ["1", "1,1", "1,x,1", "1,1,1,1,1", "-1,1,1", "1,1,1,nan"] {
             assert!(FeedbackConfig::parse(bad).is_err(), "{bad}");
         }
         let err = toml_like_unknown_key();

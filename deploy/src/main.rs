@@ -183,9 +183,9 @@ struct RunArgs {
     stand_up_s: f64,
     /// Outer integral loop on the velocity command (not in the paper; off by default):
     /// the policy sees command + trim, ḃ = k (command − measured), with the estimator's
-    /// velocity and the gyro's yaw rate, |b| ≤ B_MAX (default 0.3). `K_LIN,K_YAW[,B_MAX]`
-    /// in 1/s, e.g. `1,1` (docs/results.md, section 2d).
-    #[arg(long = "command-feedback", value_name = "K_LIN,K_YAW[,B_MAX]")]
+    /// velocity and the gyro's yaw rate, |b| ≤ B_MAX (default 0.3). `K_VX,K_VY,K_YAW[,B_MAX]`
+    /// in 1/s, e.g. `0,0,1` (yaw rate only) or `1,1,1` (docs/results.md, section 2d).
+    #[arg(long = "command-feedback", value_name = "K_VX,K_VY,K_YAW[,B_MAX]")]
     command_feedback: Option<String>,
 }
 

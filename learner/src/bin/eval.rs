@@ -99,8 +99,8 @@ struct Cli {
     /// Close an outer integral loop on the velocity command (`deploy::feedback`, not in
     /// the paper): the policy sees command + trim with ḃ = k (command − measured),
     /// |b| ≤ B_MAX (default 0.3); the figures and the reward stay against the command.
-    /// `K_LIN,K_YAW[,B_MAX]` in 1/s, e.g. `1,1`.
-    #[arg(long = "command-feedback", value_name = "K_LIN,K_YAW[,B_MAX]")]
+    /// `K_VX,K_VY,K_YAW[,B_MAX]` in 1/s, e.g. `0,0,1` (yaw rate only) or `1,1,1`.
+    #[arg(long = "command-feedback", value_name = "K_VX,K_VY,K_YAW[,B_MAX]")]
     command_feedback: Option<String>,
     /// Keep the training randomization on.
     #[arg(long)]
