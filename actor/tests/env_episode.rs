@@ -241,28 +241,23 @@ fn joint_pd_env_steps() {
     assert!(v.buf.obs.iter().all(|x| x.is_finite()));
 }
 
+/// The error text of a config that must be refused.
+fn refusal(toml: &str) -> String {
+    EnvConfig::from_toml_str(toml).unwrap_err().to_string()
+}
+
 #[test]
 fn config_refuses_unknown_keys_and_bad_ranges() {
     assert!(EnvConfig::from_toml_str("episode_s = 20.0\n").is_ok());
-    let e = EnvConfig::from_toml_str("episod_s = 20.0\n")
-        .unwrap_err()
-        .to_string();
+    let e = refusal("episod_s = 20.0\n");
     assert!(e.contains("episod_s"), "{e}");
-    let e = EnvConfig::from_toml_str("[cpg]\nh = [0.3, 0.2]\n")
-        .unwrap_err()
-        .to_string();
+    let e = refusal("[cpg]\nh = [0.3, 0.2]\n");
     assert!(e.contains("cpg.h"), "{e}");
-    let e = EnvConfig::from_toml_str("[sim]\ndt = -1.0\n")
-        .unwrap_err()
-        .to_string();
+    let e = refusal("[sim]\ndt = -1.0\n");
     assert!(e.contains("sim.dt"), "{e}");
-    let e = EnvConfig::from_toml_str("[sim]\nbogus = 1\n")
-        .unwrap_err()
-        .to_string();
+    let e = refusal("[sim]\nbogus = 1\n");
     assert!(e.contains("bogus"), "{e}");
-    let e = EnvConfig::from_toml_str("[reward]\nkind = \"paper\"\nwork = 0.002\nfoo = 1\n")
-        .unwrap_err()
-        .to_string();
+    let e = refusal("[reward]\nkind = \"paper\"\nwork = 0.002\nfoo = 1\n");
     assert!(e.contains("foo"), "{e}");
     let c = EnvConfig::from_toml_str("[reward]\nkind = \"special\"\n").unwrap();
     assert!(matches!(c.reward, actor::reward::RewardConfig::Special(_)));
@@ -723,13 +718,9 @@ fn command_feedback_trims_only_the_observed_command() {
 
 #[test]
 fn command_feedback_config_is_validated() {
-    let e = EnvConfig::from_toml_str("[command.feedback]\nk_i = [1.0, 1.0, -1.0]\n")
-        .unwrap_err()
-        .to_string();
+    let e = refusal("[command.feedback]\nk_i = [1.0, 1.0, -1.0]\n");
     assert!(e.contains("command.feedback"), "{e}");
-    let e = EnvConfig::from_toml_str("[command.feedback]\ngain = 1.0\n")
-        .unwrap_err()
-        .to_string();
+    let e = refusal("[command.feedback]\ngain = 1.0\n");
     assert!(e.contains("gain"), "{e}");
     let c = EnvConfig::from_toml_str("[command.feedback]\nk_i = [0.0, 0.0, 1.0]\n").unwrap();
     assert_eq!(c.command.feedback.unwrap().b_max, [0.3; 3]);

@@ -52,6 +52,15 @@ impl Rig {
         }
     }
 
+    /// The transitions so far, as text.
+    fn transitions_text(&self) -> Vec<String> {
+        self.shared
+            .transitions()
+            .iter()
+            .map(|t| t.tr.to_string())
+            .collect()
+    }
+
     fn wait_mode(&self, mode: Mode, timeout_s: f64) {
         let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
         while self.shared.status().mode != mode {
@@ -59,11 +68,7 @@ impl Rig {
                 Instant::now() < deadline,
                 "mode {:?} not reached; transitions {:?}",
                 mode,
-                self.shared
-                    .transitions()
-                    .iter()
-                    .map(|t| t.tr.to_string())
-                    .collect::<Vec<_>>()
+                self.transitions_text()
             );
             std::thread::sleep(Duration::from_millis(2));
         }
@@ -116,14 +121,7 @@ fn stand_up_run_policy_and_change_height() {
     rig.wait_mode(Mode::StandUp, 1.0);
     std::thread::sleep(Duration::from_millis(2300));
     let s = rig.shared.status();
-    eprintln!(
-        "transitions {:?}",
-        rig.shared
-            .transitions()
-            .iter()
-            .map(|t| t.tr.to_string())
-            .collect::<Vec<_>>()
-    );
+    eprintln!("transitions {:?}", rig.transitions_text());
     let err = (0..12)
         .map(|j| (s.robot.joint_pos[j] - s.q_cmd[j]).abs())
         .fold(0.0, f64::max);
@@ -131,12 +129,7 @@ fn stand_up_run_policy_and_change_height() {
     // Kp 100 under the robot's weight: the loaded joints sag by up to ~0.1 rad.
     assert!(err < 0.15, "joint error after stand-up {err}");
     let t = rig.sim.last_truth().unwrap();
-    let trs: Vec<String> = rig
-        .shared
-        .transitions()
-        .iter()
-        .map(|t| t.tr.to_string())
-        .collect();
+    let trs = rig.transitions_text();
     assert_eq!(s.mode, Mode::StandUp, "{trs:?}");
     assert!(
         t.pos[2] > 0.27 && !t.fallen,
@@ -153,12 +146,7 @@ fn stand_up_run_policy_and_change_height() {
         rig.cmd.send(Command::Height(h)).unwrap();
         std::thread::sleep(Duration::from_millis(1500));
         let s = rig.shared.status();
-        let trs: Vec<String> = rig
-            .shared
-            .transitions()
-            .iter()
-            .map(|t| t.tr.to_string())
-            .collect();
+        let trs = rig.transitions_text();
         assert_eq!(s.mode, Mode::Policy, "{trs:?}");
         assert!(
             (s.h_gc[0] - h).abs() < 1e-9,
@@ -385,12 +373,7 @@ fn walk_shipped(
     {
         std::thread::sleep(Duration::from_millis(50));
     }
-    let trs: Vec<String> = rig
-        .shared
-        .transitions()
-        .iter()
-        .map(|t| t.tr.to_string())
-        .collect();
+    let trs = rig.transitions_text();
     let truth = rig.sim.truth.lock().unwrap().clone();
     let w: Vec<&common::Truth> = truth
         .iter()
