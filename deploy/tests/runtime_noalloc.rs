@@ -80,6 +80,8 @@ fn tick_and_policy_step_do_not_allocate() {
     let (sink, _rx) = LogSink::channel(500);
     let mut cfg = RuntimeConfig::default();
     cfg.safety.stand_up_s = 0.05;
+    // The command feedback loop runs in the measured policy steps too.
+    cfg.feedback = Some(deploy::feedback::FeedbackConfig::with_gains(1.0, 1.0));
     let (mut rt, mut worker, shared) =
         runtime::build(DryRunDriver::new(), &policy, Box::new(src), cfg, Some(sink)).unwrap();
     let t0 = Instant::now();
@@ -138,6 +140,10 @@ fn tick_and_policy_step_do_not_allocate() {
     }
     let after = ALLOCS.load(Ordering::SeqCst);
     assert_eq!(rt.mode(), Mode::Policy, "no fault during the measurement");
+    // The robot of this test stands still (zero velocity in every LowState), so the
+    // loop winds the last command's vx up to its limit.
+    let trim = worker.feedback_trim().expect("feedback on");
+    assert!(trim[0] > 0.25, "trim {trim:?}");
     assert_eq!(
         shared.policy_loads.load(Ordering::SeqCst),
         0,
