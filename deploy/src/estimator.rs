@@ -6,10 +6,17 @@
 //! - **Predict** (every tick): `v ← v + (R f − g ẑ)·dt`, `P ← P + q_a²·dt`, where `f` is
 //!   the accelerometer's specific force (body frame) and `R` the IMU orientation (body →
 //!   world), so gravity is removed with the measured attitude.
-//! - **Update** (per stance foot, contact force > threshold): the foot is assumed still,
-//!   so the base moves at `v_body = −(J(q)·q̇ + ω × p_foot)` (`p_foot` from
+//! - **Update** (per stance foot, contact force > threshold): the foot's *contact point*
+//!   is assumed still, so the base moves at `v_body = v_roll − (J(q)·q̇ + ω × p_foot)`
+//!   (`p_foot` the foot sphere's centre from
 //!   [`crate::kinematics::LegKinematics::fk_trunk`], J the leg Jacobian; hip frames are
 //!   parallel to the trunk); measurement `z = R v_body` with noise `σ_leg²`, `H = I`.
+//!   `v_roll = ω_calf × (r_foot n)` is the centre's velocity over a sphere rolling
+//!   without slip (n the ground normal in the body frame, `R⁻¹ ẑ`; ω_calf the calf link's
+//!   angular velocity, `ω + q̇₁ x̂ + (q̇₂ + q̇₃) R_x(q₁) ŷ`): the stance calf pitches
+//!   forward as the body passes over the foot, so the sphere rolls and its centre moves
+//!   at ≈ ω_y·r_foot — taken as still, that reads 0.03–0.05 m/s low while walking
+//!   (`EstimatorConfig::rolling_contact`, measured in `actor/tests/robot_estimator.rs`).
 //!
 //! With `H = I` and isotropic noises the covariance stays diagonal, so the filter is three
 //! scalar filters — no matrices, no allocation. Output: `v` in the body and world frames,
@@ -30,6 +37,9 @@ pub struct EstimatorConfig {
     pub contact_threshold: f64,
     /// Gravity (m/s²).
     pub gravity: f64,
+    /// Correct the stance-leg velocity for the rolling foot sphere (module doc); false:
+    /// the sphere's centre is taken as still.
+    pub rolling_contact: bool,
 }
 
 impl Default for EstimatorConfig {
@@ -41,6 +51,7 @@ impl Default for EstimatorConfig {
             leg_noise: 0.3,
             contact_threshold: 20.0,
             gravity: 9.81,
+            rolling_contact: true,
         }
     }
 }
@@ -176,7 +187,21 @@ impl Estimator {
             let p = self.kin.fk_trunk(leg, ql);
             let jv = self.kin.foot_velocity(leg, ql, dql);
             let wp = cross(inp.gyro, p);
-            let vb = [-(jv[0] + wp[0]), -(jv[1] + wp[1]), -(jv[2] + wp[2])];
+            let mut vb = [-(jv[0] + wp[0]), -(jv[1] + wp[1]), -(jv[2] + wp[2])];
+            if c.rolling_contact {
+                let (s1, c1) = ql[0].sin_cos();
+                let w23 = dql[1] + dql[2];
+                let w_calf = [
+                    inp.gyro[0] + dql[0],
+                    inp.gyro[1] + w23 * c1,
+                    inp.gyro[2] + w23 * s1,
+                ];
+                let n = quat_rotate_inv(quat, [0.0, 0.0, self.kin.geom.foot_radius]);
+                let v_roll = cross(w_calf, n);
+                for k in 0..3 {
+                    vb[k] += v_roll[k];
+                }
+            }
             let z = quat_rotate(quat, vb);
             for k in 0..3 {
                 let gain = self.var[k] / (self.var[k] + r2);
