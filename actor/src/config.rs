@@ -452,11 +452,10 @@ impl EnvConfig {
             ),
         )?;
         if let Some(f) = self.command.feedback {
-            check(
-                "command.feedback",
-                f.validate().is_ok(),
-                f.validate().err().map(|e| e.0).unwrap_or_default(),
-            )?;
+            f.validate().map_err(|e| ConfigError::Invalid {
+                key: "command.feedback",
+                why: e.0,
+            })?;
         }
         if let Some(c) = self.command.curriculum {
             check_range("command.curriculum.vx", c.vx, -3.0, 3.0)?;

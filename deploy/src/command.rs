@@ -131,13 +131,20 @@ impl Default for CommandLimits {
 }
 
 impl CommandLimits {
+    /// Clamp a velocity command (vx, vy, ωz) into the ranges.
+    pub fn clamp_velocity(&self, [x, y, w]: [f64; 3]) -> [f64; 3] {
+        [
+            x.clamp(self.vx[0], self.vx[1]),
+            y.clamp(self.vy[0], self.vy[1]),
+            w.clamp(self.yaw_rate[0], self.yaw_rate[1]),
+        ]
+    }
+
     /// Clamp a command's values into the ranges (requests pass unchanged).
     pub fn clamp(&self, c: Command) -> Command {
         let cl = |v: f64, r: [f64; 2]| v.clamp(r[0], r[1]);
         match c {
-            Command::Velocity([x, y, w]) => {
-                Command::Velocity([cl(x, self.vx), cl(y, self.vy), cl(w, self.yaw_rate)])
-            }
+            Command::Velocity(v) => Command::Velocity(self.clamp_velocity(v)),
             Command::Height(h) => Command::Height(cl(h, self.h)),
             Command::Clearance(g) => Command::Clearance(cl(g, self.g_c)),
             other => other,

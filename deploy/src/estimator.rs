@@ -177,6 +177,8 @@ impl Estimator {
         let r2 = c.leg_noise * c.leg_noise;
         let mut stance = 0u8;
         let mut z_sum = 0.0;
+        // r_foot·n: the foot sphere's centre above its contact point, body frame.
+        let r_n = quat_rotate_inv(quat, [0.0, 0.0, self.kin.geom.foot_radius]);
         for leg in 0..NUM_LEGS {
             let loaded = inp.foot_force[leg] > c.contact_threshold; // false for NaN
             if !loaded {
@@ -196,8 +198,7 @@ impl Estimator {
                     inp.gyro[1] + w23 * c1,
                     inp.gyro[2] + w23 * s1,
                 ];
-                let n = quat_rotate_inv(quat, [0.0, 0.0, self.kin.geom.foot_radius]);
-                let v_roll = cross(w_calf, n);
+                let v_roll = cross(w_calf, r_n);
                 for k in 0..3 {
                     vb[k] += v_roll[k];
                 }

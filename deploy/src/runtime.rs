@@ -695,11 +695,8 @@ impl PolicyWorker {
             .map_or(0.0, |t0| (inp.t - t0).clamp(0.0, 0.05));
         self.feedback_t = Some(inp.t);
         let (v, w) = (inp.robot.base_lin_vel, inp.robot.base_ang_vel);
-        let c = f.update(inp.command, [v[0], v[1], w[2]], dt);
-        match self.limits.clamp(Command::Velocity(c)) {
-            Command::Velocity(c) => c,
-            _ => inp.command,
-        }
+        self.limits
+            .clamp_velocity(f.update(inp.command, [v[0], v[1], w[2]], dt))
     }
 
     /// The command feedback's current trim (vx, vy, ωz); None when it is off.

@@ -518,12 +518,26 @@ fn observation_values_and_scaling() {
     ));
 }
 
+/// `layout` built for a robot at rest (default state, zero command and last action)
+/// with the given CPG state and foot-mapping (h, g_c).
+fn build_at_rest(layout: &ObsLayout, cpg: &CpgState, foot_h_gc: [f64; 2]) -> Vec<f32> {
+    let inp = ObsInput {
+        robot: &RobotState::default(),
+        cpg,
+        command: [0.0; 3],
+        last_action: &[0.0f32; 12],
+        nominal_joint_pos: &NOMINAL_JOINT_POS,
+        foot_h_gc,
+    };
+    let mut out = vec![0.0f32; layout.dim()];
+    layout.build(&inp, &mut out).unwrap();
+    out
+}
+
 /// `cpg_phi_sin` / `cpg_phi_cos` are sin φ and cos φ per leg (closed form), and stay
 /// continuous where the raw `cpg_phi` jumps from π to −π.
 #[test]
 fn phi_sin_cos_terms_are_continuous_across_the_wrap() {
-    let robot = RobotState::default();
-    let last = [0.0f32; 12];
     let layout = ObsLayout::new(vec![
         ObsTermSpec::new(ObsTerm::CpgPhi),
         ObsTermSpec::new(ObsTerm::CpgPhiSin),
@@ -536,17 +550,7 @@ fn phi_sin_cos_terms_are_continuous_across_the_wrap() {
             phi,
             ..CpgState::default()
         };
-        let inp = ObsInput {
-            robot: &robot,
-            cpg: &cpg,
-            command: [0.0; 3],
-            last_action: &last,
-            nominal_joint_pos: &NOMINAL_JOINT_POS,
-            foot_h_gc: [0.30, 0.07],
-        };
-        let mut out = vec![0.0f32; layout.dim()];
-        layout.build(&inp, &mut out).unwrap();
-        out
+        build_at_rest(&layout, &cpg, [0.30, 0.07])
     };
     let phi = [0.0, PI / 2.0, -PI / 3.0, 2.5];
     let out = build(phi);
@@ -670,22 +674,10 @@ fn joint_pd_mode_holds_targets() {
 /// (h − 0.27)·10, (g_c − 0.095)·20.
 #[test]
 fn h_gc_term_is_the_scaled_setpoint() {
-    let robot = RobotState::default();
-    let cpg = CpgState::default();
-    let last = [0.0f32; 12];
     let layout = ObsLayout::new(vec![ObsTermSpec::new(ObsTerm::CpgHGc)]).unwrap();
     assert_eq!(layout.dim(), 2);
     for (h, g_c) in [(0.30, 0.07), (0.19, 0.12), (0.22, 0.03)] {
-        let inp = ObsInput {
-            robot: &robot,
-            cpg: &cpg,
-            command: [0.0; 3],
-            last_action: &last,
-            nominal_joint_pos: &NOMINAL_JOINT_POS,
-            foot_h_gc: [h, g_c],
-        };
-        let mut out = [0.0f32; 2];
-        layout.build(&inp, &mut out).unwrap();
+        let out = build_at_rest(&layout, &CpgState::default(), [h, g_c]);
         assert!((out[0] as f64 - (h - 0.27) * 10.0).abs() < 1e-6, "{out:?}");
         assert!(
             (out[1] as f64 - (g_c - 0.095) * 20.0).abs() < 1e-6,

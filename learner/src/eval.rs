@@ -642,13 +642,13 @@ pub fn evaluate(
         })
         .collect();
     let ok: Vec<&SeedResult> = per_seed.iter().filter(|s| !s.fell).collect();
-    let col = |f: fn(&SeedResult) -> f64| -> Vec<f64> {
+    let col = |f: &dyn Fn(&SeedResult) -> f64| -> Vec<f64> {
         ok.iter().map(|s| f(s)).filter(|x| x.is_finite()).collect()
     };
-    let (vx, vx_std) = mean_std(&col(|s| s.vx));
+    let (vx, vx_std) = mean_std(&col(&|s| s.vx));
     let reward = RewardSummary {
         command: spec.reward_command.unwrap_or(spec.command),
-        per_step: mean_std(&col(|s| s.reward_per_step)).0,
+        per_step: mean_std(&col(&|s| s.reward_per_step)).0,
         terms: term_names
             .iter()
             .enumerate()
@@ -666,14 +666,14 @@ pub fn evaluate(
         falls: per_seed.len() - ok.len(),
         vx,
         vx_std,
-        vy: mean_std(&col(|s| s.vy)).0,
-        wz: mean_std(&col(|s| s.wz)).0,
-        duty_factor: mean_std(&col(|s| s.gait.duty_factor)).0,
-        stance_fraction: mean_std(&col(|s| s.gait.stance_fraction)).0,
-        period: mean_std(&col(|s| s.gait.period)).0,
-        body_height: mean_std(&col(|s| s.body_height)).0,
-        clearance: mean_std(&col(|s| s.gait.clearance)).0,
-        cost_of_transport: mean_std(&col(|s| s.cost_of_transport)).0,
+        vy: mean_std(&col(&|s| s.vy)).0,
+        wz: mean_std(&col(&|s| s.wz)).0,
+        duty_factor: mean_std(&col(&|s| s.gait.duty_factor)).0,
+        stance_fraction: mean_std(&col(&|s| s.gait.stance_fraction)).0,
+        period: mean_std(&col(&|s| s.gait.period)).0,
+        body_height: mean_std(&col(&|s| s.body_height)).0,
+        clearance: mean_std(&col(&|s| s.gait.clearance)).0,
+        cost_of_transport: mean_std(&col(&|s| s.cost_of_transport)).0,
         phi: (has_cpg && !ok.is_empty()).then(|| {
             std::array::from_fn(|l| {
                 let cs = ok
@@ -684,24 +684,9 @@ pub fn evaluate(
             })
         }),
         reward,
-        rms_error: std::array::from_fn(|k| {
-            mean_std(
-                &ok.iter()
-                    .map(|s| s.rms_error[k])
-                    .filter(|x| x.is_finite())
-                    .collect::<Vec<_>>(),
-            )
-            .0
-        }),
+        rms_error: std::array::from_fn(|k| mean_std(&col(&|s| s.rms_error[k])).0),
         trim: cfg.command.feedback.map(|_| {
-            std::array::from_fn(|k| {
-                mean_std(
-                    &ok.iter()
-                        .filter_map(|s| s.trim.map(|t| t[k]))
-                        .collect::<Vec<_>>(),
-                )
-                .0
-            })
+            std::array::from_fn(|k| mean_std(&col(&|s| s.trim.map_or(f64::NAN, |t| t[k]))).0)
         }),
         wall_s: t0.elapsed().as_secs_f64(),
         per_seed,
