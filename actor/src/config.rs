@@ -1,10 +1,13 @@
 //! Environment configuration: every number an environment is built from, loaded from TOML
 //! with unknown keys refused and ranges validated. Defaults are the paper's (and, where
 //! the paper is silent, the public values in `shared/facts/cpg_rl_public_values.md`).
+//! The observation layouts a config describes ([`obs_layout`], [`policy_layout`],
+//! [`critic_only_terms`], [`row_layout`]) are derived here from the config alone, so
+//! validation needs nothing from the environment; the environment module re-exports them.
 
 use crate::reward::RewardConfig;
 use crate::sim::SimConfig;
-use deploy::obs::{ObsSpace, ObsTerm};
+use deploy::obs::{ObsLayout, ObsSpace, ObsTerm, ObsTermSpec};
 use deploy::pd::PdGains;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -196,7 +199,7 @@ pub struct CpgConfig {
 /// slowly and unpredictably, like a push turns its velocity: the policy has to hold φ
 /// with feedback, and the critic sees states with φ away from straight ahead — which a
 /// policy's own white ψ noise (it integrates to ≈ 0.005 rad per step) never shows it.
-/// For the omnidirectional task (`docs/results.md`, section 2d). An environment-side
+/// For the omnidirectional task (`docs/results.md`, result 3). An environment-side
 /// disturbance, not exploration noise, so PPO's likelihood ratios stay exact.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -343,6 +346,53 @@ impl Default for EnvConfig {
     }
 }
 
+/// The observation layout of an environment: the preset, minus the CPG terms for the
+/// Joint-PD baseline (it has no oscillators).
+pub fn obs_layout(obs: ObsSpace, action: ActionSpaceKind) -> ObsLayout {
+    let terms: Vec<ObsTermSpec> = obs
+        .terms()
+        .into_iter()
+        .filter(|t| action == ActionSpaceKind::Cpg || !t.is_cpg())
+        .map(ObsTermSpec::new)
+        .collect();
+    ObsLayout::new(terms).expect("preset-derived layouts are valid")
+}
+
+/// The policy's observation layout for a config: the `obs` preset ([`obs_layout`])
+/// followed by the config's `obs_extra` terms (default scaling). This is what the
+/// policy file records and the robot rebuilds.
+pub fn policy_layout(cfg: &EnvConfig) -> ObsLayout {
+    let mut terms = obs_layout(cfg.obs, cfg.action_space).terms().to_vec();
+    terms.extend(cfg.obs_extra.iter().map(|t| ObsTermSpec::new(*t)));
+    ObsLayout::new(terms).expect("validated configs give valid layouts")
+}
+
+/// The terms of the `critic_obs` preset that the policy's layout ([`policy_layout`])
+/// lacks, in the critic preset's order (the privileged part of an asymmetric
+/// actor-critic's observation row); none without `critic_obs`.
+pub fn critic_only_terms(cfg: &EnvConfig) -> Vec<ObsTermSpec> {
+    let Some(critic) = cfg.critic_obs else {
+        return Vec::new();
+    };
+    let policy = policy_layout(cfg);
+    obs_layout(critic, cfg.action_space)
+        .terms()
+        .iter()
+        .filter(|t| !policy.contains(t.name))
+        .cloned()
+        .collect()
+}
+
+/// The layout of an environment's observation row: the policy's terms
+/// ([`policy_layout`]) followed by the critic-only terms ([`critic_only_terms`]), if
+/// any. The policy reads the first `policy_layout(cfg).dim()` values of a row, the
+/// critic all of them.
+pub fn row_layout(cfg: &EnvConfig) -> ObsLayout {
+    let mut terms = policy_layout(cfg).terms().to_vec();
+    terms.extend(critic_only_terms(cfg));
+    ObsLayout::new(terms).expect("validated configs give valid layouts")
+}
+
 fn check_range(key: &'static str, r: Range, lo: f64, hi: f64) -> Result<(), ConfigError> {
     if !(r[0].is_finite() && r[1].is_finite()) || r[0] > r[1] || r[0] < lo || r[1] > hi {
         return Err(ConfigError::Invalid {
@@ -394,7 +444,7 @@ impl EnvConfig {
 
     /// Check every value.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let preset = crate::env::obs_layout(self.obs, self.action_space);
+        let preset = obs_layout(self.obs, self.action_space);
         for (i, t) in self.obs_extra.iter().enumerate() {
             check(
                 "obs_extra",
@@ -410,7 +460,7 @@ impl EnvConfig {
         if let Some(c) = self.critic_obs {
             check(
                 "critic_obs",
-                !crate::env::critic_only_terms(self).is_empty(),
+                !critic_only_terms(self).is_empty(),
                 format!(
                     "{c:?} adds no term to obs = {:?}: leave critic_obs out",
                     self.obs
@@ -483,10 +533,7 @@ impl EnvConfig {
             -std::f64::consts::PI,
             std::f64::consts::PI,
         )?;
-        let sigma = match self.reward {
-            RewardConfig::Paper(r) => r.sigma,
-            RewardConfig::Special(r) => r.sigma,
-        };
+        let sigma = self.reward.sigma();
         check(
             "reward.sigma",
             sigma.is_finite() && sigma > 0.0,

@@ -13,6 +13,8 @@
 //! added base mass. Every environment has its own RNG seeded from (seed, global index), so
 //! a seed reproduces a rollout bit for bit for a given batch layout.
 
+// The observation layouts are functions of the config alone and live with it.
+pub use crate::config::{critic_only_terms, obs_layout, policy_layout, row_layout};
 use crate::config::{ActionSpaceKind, CommandConfig, EnvConfig, InitPhase, Range};
 use crate::reward::{RewardInput, MAX_TERMS};
 use crate::robot::RobotModel;
@@ -22,7 +24,7 @@ use deploy::controller::{ActionMapping, Controller, ControllerConfig};
 use deploy::feedback::CommandFeedback;
 use deploy::foot::FootParams;
 use deploy::model::{LegGeometry, NOMINAL_JOINT_POS};
-use deploy::obs::{ObsInput, ObsLayout, ObsSpace, ObsTermSpec};
+use deploy::obs::{ObsInput, ObsLayout};
 use deploy::state::RobotState;
 use deploy::{NUM_JOINTS, NUM_LEGS};
 use rand::{Rng, SeedableRng};
@@ -30,53 +32,6 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
-
-/// The observation layout of an environment: the preset, minus the CPG terms for the
-/// Joint-PD baseline (it has no oscillators).
-pub fn obs_layout(obs: ObsSpace, action: ActionSpaceKind) -> ObsLayout {
-    let terms: Vec<ObsTermSpec> = obs
-        .terms()
-        .into_iter()
-        .filter(|t| action == ActionSpaceKind::Cpg || !t.is_cpg())
-        .map(ObsTermSpec::new)
-        .collect();
-    ObsLayout::new(terms).expect("preset-derived layouts are valid")
-}
-
-/// The policy's observation layout for a config: the `obs` preset ([`obs_layout`])
-/// followed by the config's `obs_extra` terms (default scaling). This is what the
-/// policy file records and the robot rebuilds.
-pub fn policy_layout(cfg: &EnvConfig) -> ObsLayout {
-    let mut terms = obs_layout(cfg.obs, cfg.action_space).terms().to_vec();
-    terms.extend(cfg.obs_extra.iter().map(|t| ObsTermSpec::new(*t)));
-    ObsLayout::new(terms).expect("validated configs give valid layouts")
-}
-
-/// The terms of the `critic_obs` preset that the policy's layout ([`policy_layout`])
-/// lacks, in the critic preset's order (the privileged part of an asymmetric
-/// actor-critic's observation row); none without `critic_obs`.
-pub fn critic_only_terms(cfg: &EnvConfig) -> Vec<ObsTermSpec> {
-    let Some(critic) = cfg.critic_obs else {
-        return Vec::new();
-    };
-    let policy = policy_layout(cfg);
-    obs_layout(critic, cfg.action_space)
-        .terms()
-        .iter()
-        .filter(|t| !policy.contains(t.name))
-        .cloned()
-        .collect()
-}
-
-/// The layout of an environment's observation row: the policy's terms
-/// ([`policy_layout`]) followed by the critic-only terms ([`critic_only_terms`]), if
-/// any. The policy reads the first `policy_layout(cfg).dim()` values of a row, the
-/// critic all of them.
-pub fn row_layout(cfg: &EnvConfig) -> ObsLayout {
-    let mut terms = policy_layout(cfg).terms().to_vec();
-    terms.extend(critic_only_terms(cfg));
-    ObsLayout::new(terms).expect("validated configs give valid layouts")
-}
 
 /// Statistics of one finished episode.
 #[derive(Debug, Clone, PartialEq)]
