@@ -156,53 +156,9 @@ pub fn motor_torque(m: &MotorCmd, q: f64, dq: f64) -> f64 {
     }
 }
 
-/// Rotate `v` by the unit quaternion `q` (w, x, y, z).
-pub fn quat_rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    let [w, x, y, z] = q;
-    let u = [x, y, z];
-    let t = cross(u, v).map(|c| 2.0 * c);
-    let ut = cross(u, t);
-    [
-        v[0] + w * t[0] + ut[0],
-        v[1] + w * t[1] + ut[1],
-        v[2] + w * t[2] + ut[2],
-    ]
-}
-
-/// Rotate `v` by the inverse of the unit quaternion `q`.
-pub fn quat_rotate_inv(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    quat_rotate([q[0], -q[1], -q[2], -q[3]], v)
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-/// Quaternion (w, x, y, z) of roll, pitch, yaw (ZYX).
-pub fn quat_from_rpy(roll: f64, pitch: f64, yaw: f64) -> [f64; 4] {
-    let (sr, cr) = (0.5 * roll).sin_cos();
-    let (sp, cp) = (0.5 * pitch).sin_cos();
-    let (sy, cy) = (0.5 * yaw).sin_cos();
-    [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
-}
-
-/// Roll, pitch, yaw (ZYX) of a quaternion (w, x, y, z).
-pub fn rpy_from_quat(q: [f64; 4]) -> [f64; 3] {
-    let [w, x, y, z] = q;
-    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    [roll, pitch, yaw]
-}
+/// Vector rotation by a (w, x, y, z) quaternion and its inverse, and the ZYX roll / pitch
+/// / yaw conversions (re-exported from [`deploy::rotation`]).
+pub use deploy::rotation::{quat_from_rpy, quat_rotate, quat_rotate_inv, rpy_from_quat};
 
 /// The simulated A1.
 pub struct SimA1 {

@@ -61,10 +61,13 @@ pub fn hex_bytes<const N: usize>(s: &str) -> Result<[u8; N], String> {
         ));
     }
     let mut out = [0u8; N];
-    for (i, b) in out.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&h[2 * i..2 * i + 2], 16)
-            .map_err(|_| format!("not hex at digit {}", 2 * i))?;
-    }
+    hex::decode_to_slice(&h, &mut out).map_err(|e| match e {
+        // The first digit of the byte that is not hex.
+        hex::FromHexError::InvalidHexCharacter { index, .. } => {
+            format!("not hex at digit {}", index - index % 2)
+        }
+        e => e.to_string(),
+    })?;
     Ok(out)
 }
 
@@ -92,7 +95,7 @@ pub fn verify_detached(
 
 /// Lowercase hex of bytes.
 pub fn to_hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
+    hex::encode(b)
 }
 
 /// A policy signer (the learner's Ed25519 key).
@@ -192,6 +195,9 @@ mod tests {
         assert!(hex_bytes::<4>("0102030")
             .unwrap_err()
             .contains("8 hex digits"));
+        assert_eq!(hex_bytes::<2>("0aG1").unwrap_err(), "not hex at digit 2");
+        assert_eq!(hex_bytes::<2>("ABcd").unwrap(), [0xab, 0xcd]);
+        assert_eq!(to_hex(&[0x00, 0x0f, 0xa0, 0xff]), "000fa0ff");
         let sig = sign_detached(&SigningKey::from_bytes(&[7; 32]), b"x");
         verify_detached(b"x", &sig, &s.public_key()).unwrap();
         assert!(matches!(

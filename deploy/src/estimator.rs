@@ -22,8 +22,11 @@
 //! scalar filters — no matrices, no allocation. Output: `v` in the body and world frames,
 //! plus a position (x, y integrated; z from the stance-leg kinematics) for visualisation.
 
+use nalgebra::{UnitQuaternion, Vector3};
+
 use crate::kinematics::LegKinematics;
 use crate::model::LegGeometry;
+use crate::rotation::unit_quat;
 use crate::{NUM_JOINTS, NUM_LEGS};
 
 /// Tunables.
@@ -88,31 +91,9 @@ pub struct EstimatorInput<'a> {
     pub foot_force: [f64; NUM_LEGS],
 }
 
-/// Rotate `v` by the unit quaternion `q` (w, x, y, z).
-pub fn quat_rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    let [w, x, y, z] = q;
-    let u = [x, y, z];
-    let t = cross(u, v).map(|c| 2.0 * c);
-    let ut = cross(u, t);
-    [
-        v[0] + w * t[0] + ut[0],
-        v[1] + w * t[1] + ut[1],
-        v[2] + w * t[2] + ut[2],
-    ]
-}
-
-/// Rotate `v` by the inverse of the unit quaternion `q`.
-pub fn quat_rotate_inv(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    quat_rotate([q[0], -q[1], -q[2], -q[3]], v)
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
+/// Rotation of a vector by a (w, x, y, z) quaternion and by its inverse (re-exported from
+/// [`crate::rotation`]).
+pub use crate::rotation::{quat_rotate, quat_rotate_inv};
 
 /// The filter.
 #[derive(Debug, Clone)]
@@ -161,14 +142,15 @@ impl Estimator {
             return self.estimate(0);
         }
         let n = (inp.quat.iter().map(|v| v * v).sum::<f64>()).sqrt();
-        let quat = if n > 1e-6 {
-            inp.quat.map(|v| v / n)
+        let rot = if n > 1e-6 {
+            unit_quat(inp.quat.map(|v| v / n))
         } else {
-            [1.0, 0.0, 0.0, 0.0]
+            UnitQuaternion::identity()
         };
+        let gyro = Vector3::from(inp.gyro);
         // Predict.
-        let a = quat_rotate(quat, inp.accel);
-        let acc = [a[0], a[1], a[2] - c.gravity];
+        let a = rot * Vector3::from(inp.accel);
+        let acc = [a.x, a.y, a.z - c.gravity];
         for k in 0..3 {
             self.v[k] += acc[k] * dt;
             self.var[k] += c.accel_noise * c.accel_noise * dt;
@@ -178,7 +160,7 @@ impl Estimator {
         let mut stance = 0u8;
         let mut z_sum = 0.0;
         // r_foot·n: the foot sphere's centre above its contact point, body frame.
-        let r_n = quat_rotate_inv(quat, [0.0, 0.0, self.kin.geom.foot_radius]);
+        let r_n = rot.inverse_transform_vector(&Vector3::new(0.0, 0.0, self.kin.geom.foot_radius));
         for leg in 0..NUM_LEGS {
             let loaded = inp.foot_force[leg] > c.contact_threshold; // false for NaN
             if !loaded {
@@ -186,31 +168,23 @@ impl Estimator {
             }
             let ql = [inp.q[3 * leg], inp.q[3 * leg + 1], inp.q[3 * leg + 2]];
             let dql = [inp.dq[3 * leg], inp.dq[3 * leg + 1], inp.dq[3 * leg + 2]];
-            let p = self.kin.fk_trunk(leg, ql);
-            let jv = self.kin.foot_velocity(leg, ql, dql);
-            let wp = cross(inp.gyro, p);
-            let mut vb = [-(jv[0] + wp[0]), -(jv[1] + wp[1]), -(jv[2] + wp[2])];
+            let p = Vector3::from(self.kin.fk_trunk(leg, ql));
+            let jv = Vector3::from(self.kin.foot_velocity(leg, ql, dql));
+            let mut vb = -(jv + gyro.cross(&p));
             if c.rolling_contact {
                 let (s1, c1) = ql[0].sin_cos();
                 let w23 = dql[1] + dql[2];
-                let w_calf = [
-                    inp.gyro[0] + dql[0],
-                    inp.gyro[1] + w23 * c1,
-                    inp.gyro[2] + w23 * s1,
-                ];
-                let v_roll = cross(w_calf, r_n);
-                for k in 0..3 {
-                    vb[k] += v_roll[k];
-                }
+                let w_calf = gyro + Vector3::new(dql[0], w23 * c1, w23 * s1);
+                vb += w_calf.cross(&r_n);
             }
-            let z = quat_rotate(quat, vb);
+            let z = rot * vb;
             for k in 0..3 {
                 let gain = self.var[k] / (self.var[k] + r2);
                 self.v[k] += gain * (z[k] - self.v[k]);
                 self.var[k] *= 1.0 - gain;
             }
-            let pw = quat_rotate(quat, p);
-            z_sum += -pw[2] + self.kin.geom.foot_radius;
+            let pw = rot * p;
+            z_sum += -pw.z + self.kin.geom.foot_radius;
             stance += 1;
         }
         self.pos[0] += self.v[0] * dt;
@@ -219,7 +193,7 @@ impl Estimator {
             self.pos[2] = z_sum / stance as f64;
         }
         let mut e = self.estimate(stance);
-        e.v_body = quat_rotate_inv(quat, self.v);
+        e.v_body = rot.inverse_transform_vector(&Vector3::from(self.v)).into();
         e
     }
 

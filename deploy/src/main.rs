@@ -189,22 +189,52 @@ struct RunArgs {
     command_feedback: Option<String>,
 }
 
-static CTRL_C: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-extern "C" fn on_sigint(_: i32) {
-    CTRL_C.store(true, std::sync::atomic::Ordering::SeqCst);
+/// `deploy inspect`'s output line (a struct, so the keys keep this order).
+#[derive(serde::Serialize)]
+struct InspectLine<'a> {
+    policy_version: u64,
+    action_space: String,
+    obs_dim: usize,
+    layers: usize,
+    trained_env_steps: u64,
+    sha256: &'a str,
+    observation: String,
+    action: [f32; 12],
 }
 
-/// SIGINT → operator stop. `signal(2)` from the C library (no extra crate); the handler
-/// only stores an atomic, which is async-signal-safe.
-fn install_sigint() {
-    extern "C" {
-        fn signal(signum: i32, handler: extern "C" fn(i32)) -> usize;
+/// `deploy gait`'s output line (a struct, so the keys keep this order).
+#[derive(serde::Serialize)]
+struct GaitLine<'a> {
+    gait: String,
+    ticks: usize,
+    ik_clamped: u64,
+    joint_clamped: u64,
+    ranges: JointRanges<'a>,
+}
+
+/// Joint name → `[min, max]` (rad), a JSON object in SDK joint order.
+struct JointRanges<'a>(&'a [(&'a str, [f64; 2])]);
+
+impl serde::Serialize for JointRanges<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(self.0.iter().map(|(name, range)| (name, range)))
     }
-    const SIGINT: i32 = 2;
-    // SAFETY: installs a handler that only performs an atomic store.
-    unsafe {
-        signal(SIGINT, on_sigint);
+}
+
+/// `x` rounded to 4 decimals (what `deploy gait` reports).
+fn round4(x: f64) -> f64 {
+    (x * 1e4).round() / 1e4
+}
+
+/// Set by SIGINT ([`install_sigint`]).
+static CTRL_C: std::sync::LazyLock<std::sync::Arc<std::sync::atomic::AtomicBool>> =
+    std::sync::LazyLock::new(Default::default);
+
+/// SIGINT → operator stop: `signal_hook::flag` sets [`CTRL_C`] (an atomic store, which is
+/// async-signal-safe) instead of the default termination.
+fn install_sigint() {
+    if let Err(e) = signal_hook::flag::register(signal_hook::consts::SIGINT, CTRL_C.clone()) {
+        tracing::warn!(error = %e, "installing the SIGINT handler failed: Ctrl-C terminates");
     }
 }
 
@@ -494,16 +524,17 @@ fn main() -> Result<()> {
                 .iter()
                 .map(|t| format!("{:?}", t.name))
                 .collect();
-            println!(
-                "{{\"policy_version\":{},\"action_space\":\"{:?}\",\"obs_dim\":{d},\"layers\":{},\"trained_env_steps\":{},\"sha256\":\"{}\",\"observation\":\"{}\",\"action\":{:?}}}",
-                p.meta.policy_version,
-                p.meta.action_space,
-                p.layers.len(),
-                p.meta.trained_env_steps,
-                p.meta.sha256_of_tensors,
-                terms.join(" "),
-                a
-            );
+            let line = InspectLine {
+                policy_version: p.meta.policy_version,
+                action_space: format!("{:?}", p.meta.action_space),
+                obs_dim: d,
+                layers: p.layers.len(),
+                trained_env_steps: p.meta.trained_env_steps,
+                sha256: &p.meta.sha256_of_tensors,
+                observation: terms.join(" "),
+                action: a,
+            };
+            println!("{}", serde_json::to_string(&line)?);
         }
         Cmd::Run(a) => run(*a)?,
         Cmd::Keygen { out } => {
@@ -573,15 +604,17 @@ fn main() -> Result<()> {
                     writeln!(w, "{:.3},{}", k as f64 * dt, row.join(","))?;
                 }
             }
-            let ranges: Vec<String> = (0..12)
-                .map(|j| format!("\"{}\":[{:.4},{:.4}]", JOINT_NAMES[j], lo[j], hi[j]))
+            let ranges: Vec<(&str, [f64; 2])> = (0..12)
+                .map(|j| (JOINT_NAMES[j], [round4(lo[j]), round4(hi[j])]))
                 .collect();
-            println!(
-                "{{\"gait\":\"{gait:?}\",\"ticks\":{n},\"ik_clamped\":{},\"joint_clamped\":{},\"ranges\":{{{}}}}}",
-                c.stats.ik_clamped,
-                c.stats.joint_clamped,
-                ranges.join(",")
-            );
+            let line = GaitLine {
+                gait: format!("{gait:?}"),
+                ticks: n,
+                ik_clamped: c.stats.ik_clamped,
+                joint_clamped: c.stats.joint_clamped,
+                ranges: JointRanges(&ranges),
+            };
+            println!("{}", serde_json::to_string(&line)?);
         }
     }
     Ok(())

@@ -2,6 +2,7 @@
 //! by the A1 driver (plus the state estimator) on the robot, so the observation builder and
 //! the controller see one struct in both worlds.
 
+use crate::rotation;
 use crate::{NUM_JOINTS, NUM_LEGS};
 
 /// Proprioceptive state of the robot at one instant.
@@ -38,23 +39,15 @@ impl Default for RobotState {
 }
 
 impl RobotState {
-    /// Gravity direction (unit) expressed in the body frame: `R(q)ᵀ·(0, 0, −1)`.
+    /// Gravity direction (unit) expressed in the body frame: `R(q)ᵀ·(0, 0, −1)`
+    /// ([`rotation::projected_gravity`]).
     pub fn projected_gravity(&self) -> [f64; 3] {
-        let [w, x, y, z] = self.base_quat;
-        // Third row of R (world z axis in body coordinates), negated.
-        [
-            -2.0 * (x * z - w * y),
-            -2.0 * (y * z + w * x),
-            -(1.0 - 2.0 * (x * x + y * y)),
-        ]
+        rotation::projected_gravity(&rotation::unit_quat(self.base_quat)).into()
     }
 
-    /// Roll and pitch (rad) of the base, ZYX convention.
+    /// Roll and pitch (rad) of the base, ZYX convention ([`rotation::roll_pitch`]).
     pub fn roll_pitch(&self) -> (f64, f64) {
-        let [w, x, y, z] = self.base_quat;
-        let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-        let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-        (roll, pitch)
+        rotation::roll_pitch(&rotation::unit_quat(self.base_quat))
     }
 
     /// True when every number in the state is finite.

@@ -30,6 +30,26 @@ struct Args {
     reps: usize,
 }
 
+/// The one output line (a struct, so the keys keep this order).
+#[derive(serde::Serialize)]
+struct BenchLine {
+    bench: &'static str,
+    envs: usize,
+    decimation: usize,
+    obs: &'static str,
+    physics_only_robot_steps_per_s_1t: f64,
+    policy_steps_per_s_1t: f64,
+    physics_steps_per_s_1t: f64,
+    policy_steps_per_s_2t: f64,
+    scaling_1_to_2: f64,
+    env_cost_vs_physics_only: f64,
+    reps: usize,
+}
+
+fn round3(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
 fn env_rate(
     model: &Arc<RobotModel>,
     n: usize,
@@ -72,12 +92,20 @@ fn main() -> anyhow::Result<()> {
     let phys = median(&phys);
     let one = env_rate(&model, a.envs, 1, a.steps, reps)?;
     let two = env_rate(&model, a.envs, 2, a.steps, reps)?;
-    println!(
-        "{{\"bench\":\"env\",\"envs\":{},\"decimation\":{decimation},\"obs\":\"full\",\"physics_only_robot_steps_per_s_1t\":{phys:.0},\"policy_steps_per_s_1t\":{one:.0},\"physics_steps_per_s_1t\":{:.0},\"policy_steps_per_s_2t\":{two:.0},\"scaling_1_to_2\":{:.3},\"env_cost_vs_physics_only\":{:.3},\"reps\":{reps}}}",
-        a.envs,
-        one * decimation as f64,
-        two / one,
-        phys / (one * decimation as f64)
-    );
+    let physics_1t = one * decimation as f64;
+    let line = BenchLine {
+        bench: "env",
+        envs: a.envs,
+        decimation,
+        obs: "full",
+        physics_only_robot_steps_per_s_1t: phys.round(),
+        policy_steps_per_s_1t: one.round(),
+        physics_steps_per_s_1t: physics_1t.round(),
+        policy_steps_per_s_2t: two.round(),
+        scaling_1_to_2: round3(two / one),
+        env_cost_vs_physics_only: round3(phys / physics_1t),
+        reps,
+    };
+    println!("{}", serde_json::to_string(&line)?);
     Ok(())
 }

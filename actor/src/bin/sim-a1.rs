@@ -79,7 +79,7 @@ fn main() -> Result<()> {
     let local = socket.local_addr()?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    writeln!(out, "{{\"ready\":\"{local}\"}}")?;
+    writeln!(out, "{}", serde_json::json!({"ready": local.to_string()}))?;
     out.flush()?;
     info!(%local, lockstep = args.lockstep, "sim-a1 listening");
 

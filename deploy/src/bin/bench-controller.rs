@@ -9,6 +9,26 @@ use deploy::state::RobotState;
 use std::hint::black_box;
 use std::time::Instant;
 
+/// The one output line (a struct, so the keys keep this order).
+#[derive(serde::Serialize)]
+struct BenchLine {
+    bench: &'static str,
+    tick_ns: f64,
+    budget_ns: f64,
+    ratio_vs_budget: f64,
+    cpg_exact_step_ns: f64,
+    cpg_euler_step_ns: f64,
+    ratio_exact_vs_euler: f64,
+    iters: usize,
+    reps: usize,
+}
+
+/// `x` rounded to `digits` decimals (what the line reports).
+fn round_to(x: f64, digits: i32) -> f64 {
+    let s = 10f64.powi(digits);
+    (x * s).round() / s
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
@@ -81,9 +101,19 @@ fn main() {
         black_box((&r, &th));
     });
     let budget_ns = 2000.0;
+    let line = BenchLine {
+        bench: "controller_tick",
+        tick_ns: round_to(tick_ns, 1),
+        budget_ns,
+        ratio_vs_budget: round_to(tick_ns / budget_ns, 4),
+        cpg_exact_step_ns: round_to(exact_ns, 1),
+        cpg_euler_step_ns: round_to(euler_ns, 1),
+        ratio_exact_vs_euler: round_to(exact_ns / euler_ns, 3),
+        iters,
+        reps,
+    };
     println!(
-        "{{\"bench\":\"controller_tick\",\"tick_ns\":{tick_ns:.1},\"budget_ns\":{budget_ns},\"ratio_vs_budget\":{:.4},\"cpg_exact_step_ns\":{exact_ns:.1},\"cpg_euler_step_ns\":{euler_ns:.1},\"ratio_exact_vs_euler\":{:.3},\"iters\":{iters},\"reps\":{reps}}}",
-        tick_ns / budget_ns,
-        exact_ns / euler_ns
+        "{}",
+        serde_json::to_string(&line).expect("numbers and strings serialize")
     );
 }
