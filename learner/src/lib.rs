@@ -9,6 +9,9 @@
 //! - [`optim`]: Adam with savable state and the global grad-norm clip;
 //! - [`normalizer`]: running observation normalization;
 //! - [`blend`]: weight interpolation of two policy files (`learner blend`);
+//! - [`train`]: the training loop over a rollout source, the run config, what a run
+//!   writes;
+//! - [`runner`]: the in-process run (`learner train`): environments in this process;
 //! - [`checkpoint`]: atomic, bit-exact save and resume of the whole learner;
 //! - [`ops`]: fused candle kernels for the hot path (ELU and its backward);
 //! - [`alloc`]: keep freed memory mapped (glibc `mallopt`) so updates do not page-fault;
@@ -20,7 +23,6 @@
 //!   processes;
 //! - [`selection`]: deterministic evaluation during training, `policy_best.safetensors`;
 //! - [`warm_start`]: a fresh learner seeded with a policy file's actor (`init_policy`);
-//! - [`toy`]: a 1-D point-mass task and a small on-policy runner used by the tests.
 
 pub mod alloc;
 pub mod blend;
@@ -38,5 +40,5 @@ pub mod ppo;
 pub mod runner;
 pub mod selection;
 pub mod storage;
-pub mod toy;
+pub mod train;
 pub mod warm_start;

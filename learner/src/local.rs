@@ -1,7 +1,7 @@
 //! The single-node test mode (`learner local`): the learner hosts the zenoh router
 //! in-process on a free 127.0.0.1 port, spawns N actor **processes**, supervises them
 //! (an actor that exits is restarted with a new incarnation) and trains with
-//! [`crate::cluster::serve`]. Actors run the `actor` binary next to the learner binary
+//! [`crate::cluster::serve()`]. Actors run the `actor` binary next to the learner binary
 //! (`target/release/actor`); when it is missing and the learner was started by
 //! `cargo run`, it is built first (`$CARGO build --release -p actor`); failing that the
 //! learner runs its own `learner actor` subcommand (same code, `actor::worker`).

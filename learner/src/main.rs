@@ -8,15 +8,18 @@
 //! - `learner train --config <file>`: everything in this process, no zenoh (the fallback);
 //! - `learner actor …`: an actor process (the `actor` binary's code), used when no `actor`
 //!   binary sits next to this one;
+//! - `learner config --print <file>`: a run config as it resolves, beside the defaults;
 //! - `learner pubkey --key <file>`: the public key of a policy-signing key.
+
+/// SIGINT / SIGTERM → finish the current iteration, checkpoint, write the final policy.
+#[path = "../../actor/src/stop.rs"]
+mod stop;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use learner::cluster::ServeOptions;
 use learner::runner::{Runner, TrainConfig};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
@@ -32,6 +35,7 @@ struct Cli {
 enum Cmd {
     /// Train on this machine (SIGINT / SIGTERM: finish the iteration, checkpoint, write the
     /// policy, exit 0).
+    #[command(mut_arg("envs", |a| a.help("Override the number of environments")))]
     Train {
         /// Run config (TOML).
         #[arg(long, default_value = "configs/train/forward.toml")]
@@ -39,21 +43,8 @@ enum Cmd {
         /// Resume from the run directory's checkpoint.
         #[arg(long)]
         resume: bool,
-        /// Override the iteration count.
-        #[arg(long)]
-        iterations: Option<u64>,
-        /// Override the wall-clock limit (minutes).
-        #[arg(long)]
-        minutes: Option<f64>,
-        /// Override the number of environments.
-        #[arg(long)]
-        envs: Option<usize>,
-        /// Override the output directory.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Override the run seed (environments and PPO).
-        #[arg(long)]
-        seed: Option<u64>,
+        #[command(flatten)]
+        overrides: Overrides,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -128,12 +119,61 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Show a run config as it resolves (`extends` followed): every key, its value and,
+    /// where it differs, the code default.
+    Config {
+        /// The run config (TOML) to resolve and print.
+        #[arg(long)]
+        print: PathBuf,
+    },
     /// Print the public key (hex) of a policy-signing key file.
     Pubkey {
         /// Key file (64 hex digits).
         #[arg(long)]
         key: PathBuf,
     },
+}
+
+/// The command-line overrides of a run config (`train`, `local`, `serve`).
+#[derive(clap::Args)]
+struct Overrides {
+    /// Override the iteration count.
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Override the wall-clock limit (minutes).
+    #[arg(long)]
+    minutes: Option<f64>,
+    /// Override the batch width (environments per iteration).
+    #[arg(long)]
+    envs: Option<usize>,
+    /// Override the output directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override the run seed (environments and PPO).
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+impl Overrides {
+    /// Set what was given on `cfg` (the seed for the environments and for PPO).
+    fn apply(&self, cfg: &mut TrainConfig) {
+        if let Some(i) = self.iterations {
+            cfg.max_iterations = i;
+        }
+        if let Some(m) = self.minutes {
+            cfg.max_minutes = m;
+        }
+        if let Some(n) = self.envs {
+            cfg.num_envs = n;
+        }
+        if let Some(o) = &self.out {
+            cfg.out_dir = Some(o.clone());
+        }
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+            cfg.ppo.seed = s;
+        }
+    }
 }
 
 /// Options shared by `local` and `serve`.
@@ -152,21 +192,8 @@ struct Common {
     /// Run id (key namespace; default: the cluster file's, else the config's name).
     #[arg(long)]
     run: Option<String>,
-    /// Override the iteration count.
-    #[arg(long)]
-    iterations: Option<u64>,
-    /// Override the wall-clock limit (minutes).
-    #[arg(long)]
-    minutes: Option<f64>,
-    /// Override the batch width (environments per iteration).
-    #[arg(long)]
-    envs: Option<usize>,
-    /// Override the output directory.
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Override the run seed (environments and PPO).
-    #[arg(long)]
-    seed: Option<u64>,
+    #[command(flatten)]
+    overrides: Overrides,
     /// Drop chunks older than this many policy versions.
     #[arg(long)]
     max_policy_lag: Option<u64>,
@@ -196,26 +223,12 @@ impl Common {
             ),
             None => None,
         };
-        if let Some(i) = self.iterations {
-            cfg.max_iterations = i;
-        }
-        if let Some(m) = self.minutes {
-            cfg.max_minutes = m;
-        }
-        if let Some(n) = self.envs {
-            cfg.num_envs = n;
-        }
+        // The cluster file's checkpoint dir, unless --out overrides it.
         if let Some(c) = &cluster {
             cfg.out_dir = Some(c.checkpoint.dir.clone());
             cfg.save_interval = c.checkpoint.interval;
         }
-        if let Some(o) = &self.out {
-            cfg.out_dir = Some(o.clone());
-        }
-        if let Some(s) = self.seed {
-            cfg.seed = s;
-            cfg.ppo.seed = s;
-        }
+        self.overrides.apply(&mut cfg);
         cfg.validate()?;
         let mut o = ServeOptions::new(cfg);
         if let Some(c) = &cluster {
@@ -238,37 +251,20 @@ impl Common {
         }
         o.resume = self.resume;
         o.progress = !self.quiet;
-        o.stop = stop_on_signals()?;
+        o.stop = stop::stop_on_signals()?;
         Ok(o)
     }
 }
 
-/// SIGINT / SIGTERM → finish the current iteration, checkpoint, write the final policy.
-fn stop_on_signals() -> Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
-    let s = stop.clone();
-    std::thread::Builder::new()
-        .name("signals".into())
-        .spawn(move || {
-            rt.block_on(async move {
-                use tokio::signal::unix::{signal, SignalKind};
-                let (Ok(mut term), Ok(mut int)) = (
-                    signal(SignalKind::terminate()),
-                    signal(SignalKind::interrupt()),
-                ) else {
-                    return;
-                };
-                tokio::select! {
-                    _ = term.recv() => {},
-                    _ = int.recv() => {},
-                }
-                s.store(true, Ordering::Relaxed);
-            })
-        })?;
-    Ok(stop)
+/// `learner train`'s output line (a struct, so the keys keep this order; NaN → null).
+#[derive(serde::Serialize)]
+struct TrainLine {
+    policy: String,
+    iterations: u64,
+    env_steps: u64,
+    wall_s: f64,
+    mean_return: f64,
+    vx_error: f64,
 }
 
 fn report(o: &learner::cluster::ServeOutcome) {
@@ -300,32 +296,13 @@ fn main() -> Result<()> {
         Cmd::Train {
             config,
             resume,
-            iterations,
-            minutes,
-            envs,
-            out,
-            seed,
+            overrides,
             quiet,
         } => {
             let path = actor::resolve_path(&config);
             let mut cfg = TrainConfig::from_file(&path)
                 .with_context(|| format!("loading {}", path.display()))?;
-            if let Some(i) = iterations {
-                cfg.max_iterations = i;
-            }
-            if let Some(m) = minutes {
-                cfg.max_minutes = m;
-            }
-            if let Some(n) = envs {
-                cfg.num_envs = n;
-            }
-            if let Some(o) = out {
-                cfg.out_dir = Some(o);
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-                cfg.ppo.seed = s;
-            }
+            overrides.apply(&mut cfg);
             cfg.validate()?;
             let mut runner = Runner::new(cfg, resume)?;
             eprintln!(
@@ -335,18 +312,18 @@ fn main() -> Result<()> {
                 runner.cfg.threads,
                 runner.out_dir().display()
             );
-            let stop = stop_on_signals()?;
+            let stop = stop::stop_on_signals()?;
             let outcome = runner.train_until(!quiet, &stop)?;
             let last = outcome.history.last();
-            println!(
-                "{{\"policy\":\"{}\",\"iterations\":{},\"env_steps\":{},\"wall_s\":{:.1},\"mean_return\":{},\"vx_error\":{}}}",
-                outcome.policy_path.display(),
-                runner.ppo.iteration,
-                runner.ppo.env_steps,
-                outcome.wall_s,
-                last.map_or(f64::NAN, |m| m.mean_return),
-                last.map_or(f64::NAN, |m| m.vx_error)
-            );
+            let line = TrainLine {
+                policy: outcome.policy_path.display().to_string(),
+                iterations: runner.ppo.iteration,
+                env_steps: runner.ppo.env_steps,
+                wall_s: (outcome.wall_s * 10.0).round() / 10.0,
+                mean_return: last.map_or(f64::NAN, |m| m.mean_return),
+                vx_error: last.map_or(f64::NAN, |m| m.vx_error),
+            };
+            println!("{}", serde_json::to_string(&line)?);
         }
         Cmd::Blend { a, b, alpha, out } => {
             let load = |p: &PathBuf| {
@@ -430,8 +407,24 @@ fn main() -> Result<()> {
                 trusted_keys: vec![],
                 max_chunks: None,
             };
-            let stats = actor::worker::run(&args, stop_on_signals()?)?;
+            let stats = actor::worker::run(&args, stop::stop_on_signals()?)?;
             eprintln!("{}", serde_json::to_string(&stats)?);
+        }
+        Cmd::Config { print } => {
+            let path = actor::resolve_path(&print);
+            let cfg = TrainConfig::from_file(&path)
+                .with_context(|| format!("loading {}", path.display()))?;
+            for k in cfg.resolved_keys()? {
+                let value = k.value.as_deref().unwrap_or("(unset)");
+                match &k.default {
+                    Some(d) if Some(d) == k.value.as_ref() => println!("{} = {value}", k.key),
+                    d => println!(
+                        "{} = {value}  # default: {}",
+                        k.key,
+                        d.as_deref().unwrap_or("(unset)")
+                    ),
+                }
+            }
         }
         Cmd::Pubkey { key } => {
             let s = broker::signing::PolicySigner::from_file(&key)?;

@@ -123,19 +123,13 @@ impl SelectionConfig {
     pub fn spec(&self, command: [f64; 3]) -> EvalSpec {
         EvalSpec {
             command,
-            load_kg: 0.0,
             h: Some(self.h),
             g_c: Some(self.g_c),
             seeds: self.seeds,
             seed: self.seed,
             duration_s: self.duration_s,
             measure_from_s: self.measure_from_s,
-            schedule: Vec::new(),
-            randomize: false,
-            record: false,
-            action_std: Vec::new(),
-            reward_command: None,
-            feedback: None,
+            ..EvalSpec::default()
         }
     }
 

@@ -1,0 +1,164 @@
+//! How to serve one run ([`ServeOptions`]), the distributed learner's errors, the run spec
+//! actors receive, and the learner's zenoh session.
+
+use crate::ppo::PpoError;
+use crate::runner::{RunnerError, TrainConfig};
+use actor::spec::ActorSpec;
+use actor::wire::term_sum_names;
+use broker::session::{self, TlsFiles};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use zenoh::Wait;
+
+/// `(version, instant just before its put)` of every published policy.
+pub type PublishLog = Arc<Mutex<Vec<(u64, Instant)>>>;
+
+/// Distributed-learner errors.
+#[derive(Debug, Error)]
+pub enum ClusterError {
+    /// From the shared runner pieces.
+    #[error(transparent)]
+    Runner(#[from] RunnerError),
+    /// PPO.
+    #[error(transparent)]
+    Ppo(#[from] PpoError),
+    /// Policy file.
+    #[error(transparent)]
+    Policy(#[from] deploy::policy::PolicyError),
+    /// Signing key.
+    #[error(transparent)]
+    Signing(#[from] broker::signing::SigningError),
+    /// Spec.
+    #[error(transparent)]
+    Spec(#[from] actor::spec::SpecError),
+    /// Encoding our own message.
+    #[error(transparent)]
+    Encode(#[from] broker::EncodeError),
+    /// Key.
+    #[error(transparent)]
+    Key(#[from] broker::KeyError),
+    /// Session.
+    #[error(transparent)]
+    Session(#[from] session::SessionError),
+    /// zenoh call.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// I/O.
+    #[error("I/O: {0}")]
+    Io(#[from] std::io::Error),
+    /// Options.
+    #[error("options: {0}")]
+    Options(String),
+}
+
+pub(crate) fn zerr(e: zenoh::Error) -> ClusterError {
+    ClusterError::Zenoh(e.to_string())
+}
+
+/// How to serve one run.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// The training config (PPO, env, `num_envs` = batch width, T, iterations, …).
+    pub cfg: TrainConfig,
+    /// Run id (key namespace).
+    pub run_id: String,
+    /// Host the router in-process, listening here (router mode) …
+    pub listen: Vec<String>,
+    /// … or connect to a router as a client.
+    pub connect: Vec<String>,
+    /// Resume from `out_dir/checkpoint.safetensors`.
+    pub resume: bool,
+    /// Chunks older than this many versions are dropped.
+    pub max_policy_lag: u64,
+    /// Chunks an actor may have outstanding.
+    pub credit_window: u64,
+    /// Reclaim an actor's outstanding credits after this long without a chunk from it.
+    pub credit_timeout: Duration,
+    /// zenoh link lease (ms).
+    pub lease_ms: u64,
+    /// Spec default for actors.
+    pub envs_per_actor: usize,
+    /// Spec default for actors.
+    pub threads_per_actor: usize,
+    /// Ed25519 signing key file (64 hex digits).
+    pub signing_key: Option<PathBuf>,
+    /// TLS identity (listener in router mode, client otherwise).
+    pub tls: Option<TlsFiles>,
+    /// Progress bar.
+    pub progress: bool,
+    /// Set to stop after the current iteration (checkpoint, final policy).
+    pub stop: Arc<AtomicBool>,
+    /// When set, `(version, instant just before the put)` of every published policy
+    /// (`bench-cluster` measures the broadcast latency with it).
+    pub publish_times: Option<PublishLog>,
+}
+
+impl ServeOptions {
+    /// Defaults for a config: listen on 127.0.0.1:7447, lag 4, window 2, lease 3 s,
+    /// 2 actors' worth of envs.
+    pub fn new(cfg: TrainConfig) -> Self {
+        let envs_per_actor = (cfg.num_envs / 2).max(1);
+        Self {
+            run_id: cfg.name.clone(),
+            cfg,
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: vec![],
+            resume: false,
+            max_policy_lag: 4,
+            credit_window: 2,
+            credit_timeout: Duration::from_secs(20),
+            lease_ms: session::DEFAULT_LEASE_MS,
+            envs_per_actor,
+            threads_per_actor: 1,
+            signing_key: None,
+            tls: None,
+            progress: false,
+            stop: Arc::new(AtomicBool::new(false)),
+            publish_times: None,
+        }
+    }
+}
+
+/// Build the run spec actors receive.
+pub fn actor_spec(opts: &ServeOptions) -> Result<ActorSpec, ClusterError> {
+    let cfg = &opts.cfg;
+    let urdf = actor::resolve_path(&cfg.env.urdf);
+    let urdf_text = std::fs::read_to_string(&urdf)
+        .map_err(|e| ClusterError::Options(format!("URDF {}: {e}", urdf.display())))?;
+    let spec = ActorSpec {
+        run_id: opts.run_id.clone(),
+        num_steps: cfg.num_steps_per_env,
+        envs_per_actor: opts.envs_per_actor,
+        threads_per_actor: opts.threads_per_actor,
+        seed: cfg.seed,
+        max_policy_lag: opts.max_policy_lag,
+        stagger_episodes: cfg.stagger_episodes,
+        reward_terms: term_sum_names(cfg.env.reward.term_names()),
+        env: cfg.env.clone(),
+        urdf_text,
+    };
+    spec.validate()?;
+    Ok(spec)
+}
+
+pub(crate) fn open_session(opts: &ServeOptions) -> Result<zenoh::Session, ClusterError> {
+    let mut cfg = if !opts.connect.is_empty() {
+        let mut c = session::client_config(&opts.connect)?;
+        if let Some(tls) = &opts.tls {
+            session::apply_tls_client(&mut c, tls)?;
+        }
+        c
+    } else {
+        let mut c = session::router_config(&opts.listen)?;
+        if let Some(tls) = &opts.tls {
+            session::apply_tls_listener(&mut c, tls, true)?;
+        }
+        c
+    };
+    session::set_lease(&mut cfg, opts.lease_ms)?;
+    tracing::info!(listen = ?opts.listen, connect = ?opts.connect, "learner opening zenoh session");
+    zenoh::open(cfg).wait().map_err(zerr)
+}
