@@ -4,7 +4,7 @@
 //! over within a few seconds from a settled stance): the test sends the joint targets (Kp 100, Kd 2) and feeds every LowState to
 //! `deploy::estimator::Estimator`, then compares with the truth of the same tick.
 
-mod common;
+use crate::common;
 
 use deploy::a1::{LowCmd, RobotDriver, UdpDriver};
 use deploy::controller::{Controller, ControllerConfig};
@@ -45,13 +45,7 @@ fn estimator_tracks_ground_truth_during_the_trot() {
         } else {
             *ctrl.tick(1e-3)
         };
-        for j in 0..12 {
-            let m = &mut cmd.motor_cmd[j];
-            m.q = q[j] as f32;
-            m.dq = 0.0;
-            m.kp = 100.0;
-            m.kd = 2.0;
-        }
+        common::set_pd_targets(&mut cmd, &q, 100.0, 2.0);
         d.send(&cmd).unwrap();
         let deadline = Instant::now() + Duration::from_secs(2);
         let s = loop {

@@ -10,7 +10,7 @@
 //! - the shipped omni policy turning on command through the robot runtime, with and
 //!   without the command feedback loop (`deploy::feedback`).
 
-mod common;
+use crate::common;
 
 use deploy::a1::UdpDriver;
 use deploy::command::{ChannelCommands, Command};

@@ -2,7 +2,7 @@
 //! LowCmd with a LowState; idle motors let it sag, a position command holds it; the IMU
 //! reads gravity (+9.81 on body z at rest) and the joints match the ground truth.
 
-mod common;
+use crate::common;
 
 use deploy::a1::{LowCmd, RobotDriver, UdpDriver};
 use deploy::model::NOMINAL_JOINT_POS;
@@ -26,13 +26,7 @@ fn lockstep_position_hold_and_imu() {
     let local: SocketAddr = "127.0.0.1:0".parse().unwrap();
     let mut d = UdpDriver::new(sim.addr, local).unwrap();
     let mut cmd = LowCmd::init_cmd_data();
-    for j in 0..12 {
-        let m = &mut cmd.motor_cmd[j];
-        m.q = NOMINAL_JOINT_POS[j] as f32;
-        m.dq = 0.0;
-        m.kp = 100.0;
-        m.kd = 2.0;
-    }
+    common::set_pd_targets(&mut cmd, &NOMINAL_JOINT_POS, 100.0, 2.0);
     let mut last = None;
     for k in 0..1500 {
         d.send(&cmd).unwrap();

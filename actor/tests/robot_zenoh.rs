@@ -17,7 +17,8 @@
 //! relaxed (`--state-timeout-ms 100`, `--policy-timeout-periods 10`): the 2-core CI box is
 //! shared and not real-time.
 
-mod common;
+use crate::common;
+use crate::net::{free_port, tmpdir};
 
 use broker::session;
 use broker::signing::PolicySigner;
@@ -201,21 +202,6 @@ impl Drop for DeployProc {
             let _ = self.child.wait();
         }
     }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cpgrl-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn common_args(sim: &common::SimProc, log: &Path) -> Vec<String> {

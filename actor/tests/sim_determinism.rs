@@ -2,15 +2,11 @@
 
 use actor::measure::{pd_step, place_standing};
 use actor::robot::{JointModel, RobotModel};
-use actor::sim::{RobotState, Sim, SimConfig};
+use actor::sim::{RobotState, Sim};
 use std::sync::Arc;
 
 fn run(m: &Arc<RobotModel>, jm: JointModel, robots: usize, steps: usize) -> RobotState {
-    let cfg = SimConfig {
-        joint_model: jm,
-        ..Default::default()
-    };
-    let mut sim = Sim::new(m.clone(), cfg, robots);
+    let mut sim = Sim::new(m.clone(), crate::common::sim_config(jm), robots);
     place_standing(&mut sim);
     for i in 0..steps {
         if i == 300 {
@@ -36,7 +32,7 @@ fn max_diff(a: &RobotState, b: &RobotState) -> f64 {
 
 #[test]
 fn identical_runs_are_bit_identical() {
-    let m = Arc::new(RobotModel::a1().unwrap());
+    let m = crate::common::a1_model();
     for jm in [JointModel::Impulse, JointModel::Multibody] {
         let a = run(&m, jm, 2, 800);
         let b = run(&m, jm, 2, 800);
@@ -49,7 +45,7 @@ fn neighbours_do_not_change_robot_0() {
     // rapier does not promise that a body's result is independent of the other bodies in
     // the world (constraint batching into SIMD lanes and solver order depend on the whole
     // set), so this measures the difference instead of asserting bit-identity.
-    let m = Arc::new(RobotModel::a1().unwrap());
+    let m = crate::common::a1_model();
     for jm in [JointModel::Impulse, JointModel::Multibody] {
         let a = run(&m, jm, 1, 1000);
         let b = run(&m, jm, 8, 1000);

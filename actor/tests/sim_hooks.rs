@@ -1,18 +1,12 @@
 //! Randomization hooks: push, friction, masses read back from the world.
 
 use actor::measure::{pd_step, place_standing};
-use actor::robot::{JointModel, RobotModel};
-use actor::sim::{Sim, SimConfig};
-use std::sync::Arc;
+use actor::sim::Sim;
 
 #[test]
 fn push_changes_trunk_velocity() {
-    let m = Arc::new(RobotModel::a1().unwrap());
-    for jm in [JointModel::Impulse, JointModel::Multibody] {
-        let cfg = SimConfig {
-            joint_model: jm,
-            ..Default::default()
-        };
+    let m = crate::common::a1_model();
+    for (jm, cfg) in crate::common::joint_model_configs() {
         let mut sim = Sim::new(m.clone(), cfg, 1);
         place_standing(&mut sim);
         for _ in 0..500 {
@@ -36,12 +30,8 @@ fn push_changes_trunk_velocity() {
 
 #[test]
 fn friction_and_mass_read_back() {
-    let m = Arc::new(RobotModel::a1().unwrap());
-    for jm in [JointModel::Impulse, JointModel::Multibody] {
-        let cfg = SimConfig {
-            joint_model: jm,
-            ..Default::default()
-        };
+    let m = crate::common::a1_model();
+    for (jm, cfg) in crate::common::joint_model_configs() {
         let mut sim = Sim::new(m.clone(), cfg, 2);
         sim.set_foot_friction(1, [0.3, 0.4, 0.5, 0.6]);
         sim.set_ground_friction(0.8);

@@ -1,13 +1,12 @@
 //! The URDF loads and agrees with `deploy::model`; joints come out in SDK order.
 
 use actor::measure::foot_in_hip;
-use actor::robot::{JointModel, RobotModel};
-use actor::sim::{BasePose, Sim, SimConfig};
+use actor::robot::RobotModel;
+use actor::sim::{BasePose, Sim};
 use deploy::model::{
     joint_limits, LegGeometry, JOINT_NAMES, NOMINAL_JOINT_POS, NUM_JOINTS, TORQUE_LIMIT,
     VELOCITY_LIMIT,
 };
-use std::sync::Arc;
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol
@@ -75,13 +74,9 @@ fn urdf_matches_deploy_model() {
 
 #[test]
 fn forward_kinematics_matches_fact_sheet() {
-    let m = Arc::new(RobotModel::a1().unwrap());
+    let m = crate::common::a1_model();
     let g = LegGeometry::a1();
-    for jm in [JointModel::Impulse, JointModel::Multibody] {
-        let cfg = SimConfig {
-            joint_model: jm,
-            ..Default::default()
-        };
+    for (jm, cfg) in crate::common::joint_model_configs() {
         let mut sim = Sim::new(m.clone(), cfg, 1);
         sim.reset_robot(
             0,
@@ -115,12 +110,8 @@ fn forward_kinematics_matches_fact_sheet() {
 
 #[test]
 fn joint_order_is_sdk_order() {
-    let m = Arc::new(RobotModel::a1().unwrap());
-    for jm in [JointModel::Impulse, JointModel::Multibody] {
-        let cfg = SimConfig {
-            joint_model: jm,
-            ..Default::default()
-        };
+    let m = crate::common::a1_model();
+    for (jm, cfg) in crate::common::joint_model_configs() {
         let mut sim = Sim::new(m.clone(), cfg, 1);
         let base = BasePose::upright(1.0);
         sim.reset_robot(0, &base, &NOMINAL_JOINT_POS, &[0.0; NUM_JOINTS]);

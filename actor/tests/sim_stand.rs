@@ -2,20 +2,14 @@
 //! contact.
 
 use actor::measure::{analytic_stand_height, stand};
-use actor::robot::{JointModel, RobotModel};
-use actor::sim::{BasePose, Sim, SimConfig};
+use actor::sim::{BasePose, Sim};
 use deploy::model::{LegGeometry, NOMINAL_JOINT_POS, NUM_JOINTS};
-use std::sync::Arc;
 
 #[test]
 fn stands_at_analytic_height() {
-    let m = Arc::new(RobotModel::a1().unwrap());
+    let m = crate::common::a1_model();
     let nominal = analytic_stand_height(&LegGeometry::a1(), &NOMINAL_JOINT_POS);
-    for jm in [JointModel::Impulse, JointModel::Multibody] {
-        let cfg = SimConfig {
-            joint_model: jm,
-            ..Default::default()
-        };
+    for (jm, cfg) in crate::common::joint_model_configs() {
         let r = stand(m.clone(), cfg, 5.0);
         assert!(r.all_feet_contact, "{jm:?}: {r:?}");
         // Against FK of the joint angles actually held, and against the PD targets.
@@ -32,12 +26,8 @@ fn stands_at_analytic_height() {
 
 #[test]
 fn upside_down_drop_touches_trunk() {
-    let m = Arc::new(RobotModel::a1().unwrap());
-    for jm in [JointModel::Impulse, JointModel::Multibody] {
-        let cfg = SimConfig {
-            joint_model: jm,
-            ..Default::default()
-        };
+    let m = crate::common::a1_model();
+    for (jm, cfg) in crate::common::joint_model_configs() {
         let mut sim = Sim::new(m.clone(), cfg, 1);
         // Roll by π: quaternion (w, x, y, z) = (0, 1, 0, 0).
         let base = BasePose {

@@ -2,7 +2,7 @@
 //! `access_control` equals what [`AclSpec`] generates, and — with runtime-generated
 //! certificates — the ACL does what it promises on a live TLS router on 127.0.0.1.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
@@ -109,6 +109,19 @@ async fn router_tcp_file_opens_a_working_router() {
     .await
 }
 
+/// A router from the shipped `router-tls-acl.json5` listening on a free 127.0.0.1 TLS
+/// port with `pki`'s "router" certificate (client certificates required): its endpoint
+/// and session.
+async fn tls_acl_router(pki: &TestPki) -> (String, Session) {
+    let port = free_port();
+    let ep = format!("tls/127.0.0.1:{port}");
+    let mut cfg =
+        session::load_config(repo_root().join("configs/zenoh/router-tls-acl.json5")).unwrap();
+    session::set_listen(&mut cfg, &[&ep]).unwrap();
+    session::apply_tls_listener(&mut cfg, &pki.files("router"), true).unwrap();
+    (ep, session::open(cfg).await.unwrap())
+}
+
 /// Receive within `ms`, or `None`.
 async fn recv_within(
     sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
@@ -186,13 +199,7 @@ async fn tls_acl_router_enforces_who_may_put_and_subscribe() {
     };
     init_log();
     within(60, async {
-        let port = free_port();
-        let ep = format!("tls/127.0.0.1:{port}");
-        let mut cfg =
-            session::load_config(repo_root().join("configs/zenoh/router-tls-acl.json5")).unwrap();
-        session::set_listen(&mut cfg, &[&ep]).unwrap();
-        session::apply_tls_listener(&mut cfg, &pki.files("router"), true).unwrap();
-        let _router = session::open(cfg).await.unwrap();
+        let (ep, _router) = tls_acl_router(&pki).await;
         let open_as = |cn: &str| {
             let mut c = session::client_config(&[&ep]).unwrap();
             session::apply_tls_client(&mut c, &pki.files(cn)).unwrap();
@@ -261,13 +268,7 @@ async fn tls_router_refuses_a_client_without_a_trusted_certificate() {
         return;
     };
     within(30, async {
-        let port = free_port();
-        let ep = format!("tls/127.0.0.1:{port}");
-        let mut cfg =
-            session::load_config(repo_root().join("configs/zenoh/router-tls-acl.json5")).unwrap();
-        session::set_listen(&mut cfg, &[&ep]).unwrap();
-        session::apply_tls_listener(&mut cfg, &pki.files("router"), true).unwrap();
-        let _router = session::open(cfg).await.unwrap();
+        let (ep, _router) = tls_acl_router(&pki).await;
         // "learner" cert signed by a different CA: the mTLS handshake must fail. The client
         // gives up after 2 s here (zenoh's open blocks its thread, so a tokio timeout around
         // an open that retries forever could never fire).

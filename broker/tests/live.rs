@@ -2,7 +2,7 @@
 //! through an in-process router, the `policy/latest` queryable for late joiners, liveliness of a
 //! killed child process, a client that starts before its router, and the `broker` binary.
 
-mod common;
+use crate::common;
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -192,7 +192,7 @@ async fn liveliness_token_of_a_killed_child_process_goes_put_then_delete() {
             .unwrap();
         let inc = new_incarnation();
         let mut child = Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "liveliness_child_process", "--nocapture"])
+            .args(["--exact", "live::liveliness_child_process", "--nocapture"])
             .env("CPGRL_LIVELINESS_CHILD", format!("{port}:7:{inc}"))
             .stdout(Stdio::null())
             .stderr(Stdio::null())

@@ -4,7 +4,7 @@ use deploy::obs::ObsSpace;
 use deploy::policy::{
     sha256_of_tensors, ActionSpace, PolicyError, PolicyFile, PolicyMeta, METADATA_KEY,
 };
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use safetensors::tensor::{Dtype, TensorView};
 use serde_json::Value;
@@ -15,27 +15,11 @@ use std::collections::HashMap;
 fn policy(seed: u64, n_out: usize) -> PolicyFile {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let layout = ObsSpace::Minimal.layout();
-    let d = layout.dim();
     let mut meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
     meta.policy_version = 7;
     meta.trained_env_steps = 123_456;
-    let sizes = [d, 16, 8, n_out];
-    let layers = sizes
-        .windows(2)
-        .map(|w| {
-            let wt = (0..w[0] * w[1])
-                .map(|_| rng.random_range(-0.5..0.5))
-                .collect();
-            let b = (0..w[1]).map(|_| rng.random_range(-0.1..0.1)).collect();
-            (wt, b)
-        })
-        .collect();
-    PolicyFile {
-        meta,
-        layers,
-        obs_mean: (0..d).map(|_| rng.random_range(-1.0..1.0)).collect(),
-        obs_std: (0..d).map(|_| rng.random_range(0.5..2.0)).collect(),
-    }
+    let sizes = [layout.dim(), 16, 8, n_out];
+    crate::common::random_policy(&mut rng, meta, &sizes, |_| (0.5, 0.1), 0.5..2.0)
 }
 
 /// Tensors of a policy as (name, dtype, shape, bytes) in canonical order.

@@ -7,27 +7,16 @@ use rand_chacha::ChaCha8Rng;
 
 fn policy(rng: &mut ChaCha8Rng, hidden: &[usize]) -> PolicyFile {
     let layout = ObsSpace::Full.layout();
-    let d = layout.dim();
     let mut meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
     meta.obs_clip = 5.0;
-    let mut sizes = vec![d];
+    let mut sizes = vec![layout.dim()];
     sizes.extend_from_slice(hidden);
     sizes.push(12);
-    let layers = sizes
-        .windows(2)
-        .map(|w| {
-            let s = 1.0 / (w[0] as f32).sqrt();
-            let wt = (0..w[0] * w[1]).map(|_| rng.random_range(-s..s)).collect();
-            let b = (0..w[1]).map(|_| rng.random_range(-s..s)).collect();
-            (wt, b)
-        })
-        .collect();
-    PolicyFile {
-        meta,
-        layers,
-        obs_mean: (0..d).map(|_| rng.random_range(-1.0..1.0)).collect(),
-        obs_std: (0..d).map(|_| rng.random_range(0.2..2.0)).collect(),
-    }
+    let bound = |fan_in: usize| {
+        let s = 1.0 / (fan_in as f32).sqrt();
+        (s, s)
+    };
+    crate::common::random_policy(rng, meta, &sizes, bound, 0.2..2.0)
 }
 
 fn reference(p: &PolicyFile, obs: &[f32]) -> Vec<f64> {

@@ -2,45 +2,15 @@
 //! missing signature or key are refused with a reason; insecure mode skips only the
 //! signature (the SHA-256 still refuses a tampered tensor).
 
-use deploy::obs::ObsSpace;
-use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
 use deploy::signing::{self, SigningError, Verified};
 
 fn policy_bytes() -> Vec<u8> {
-    let layout = ObsSpace::Minimal.layout();
-    let d = layout.dim();
-    let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
-    let sizes = [d, 8, 12];
-    let layers = sizes
-        .windows(2)
-        .enumerate()
-        .map(|(k, w)| {
-            let n = w[0] * w[1];
-            (
-                (0..n).map(|i| ((i * 7 + k) % 13) as f32 * 0.01).collect(),
-                vec![0.1; w[1]],
-            )
-        })
-        .collect();
-    PolicyFile {
-        meta,
-        layers,
-        obs_mean: vec![0.0; d],
-        obs_std: vec![1.0; d],
-    }
-    .to_bytes()
-    .unwrap()
-}
-
-fn dir() -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("cpgrl-sign-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    crate::common::pattern_policy_bytes(0.1, |_| {})
 }
 
 #[test]
 fn sign_verify_and_refusals() {
-    let d = dir();
+    let d = crate::common::net::tmpdir("sign");
     let key_path = d.join("key");
     let _ = std::fs::remove_file(&key_path);
     let _ = std::fs::remove_file(d.join("key.pub"));

@@ -8,37 +8,16 @@
 
 use deploy::a1::{DryRunDriver, LowState, RobotDriver};
 use deploy::command::{robot_commands, ChannelCommands, Command, CommandSource, MergedCommands};
-use deploy::obs::ObsSpace;
-use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
 use deploy::runlog::LogSink;
 use deploy::runtime::{self, RuntimeConfig};
 use deploy::safety::Mode;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-/// Count only inside `tick_at` / `step` (the test's own channel sends are outside).
-static COUNT: AtomicBool = AtomicBool::new(false);
+#[path = "support/counting.rs"]
+mod counting;
 
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNT.load(Ordering::SeqCst) {
-            ALLOCS.fetch_add(1, Ordering::SeqCst);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNT.load(Ordering::SeqCst) {
-            ALLOCS.fetch_add(1, Ordering::SeqCst);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use counting::{Counting, ALLOCS, COUNT};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -59,20 +38,7 @@ fn state(tick: u32, q: &[f64; 12]) -> LowState {
 
 #[test]
 fn tick_and_policy_step_do_not_allocate() {
-    let layout = ObsSpace::Full.layout();
-    let d = layout.dim();
-    let meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
-    let sizes = [d, 512, 256, 128, 12];
-    let layers = sizes
-        .windows(2)
-        .map(|w| (vec![0.001f32; w[0] * w[1]], vec![-0.1f32; w[1]]))
-        .collect();
-    let policy = PolicyFile {
-        meta,
-        layers,
-        obs_mean: vec![0.0; d],
-        obs_std: vec![1.0; d],
-    };
+    let policy = counting::constant_policy(0.001);
     let (tx, src) = ChannelCommands::new();
     let (ztx, zsrc) = robot_commands(8);
     let sources: Vec<Box<dyn CommandSource>> = vec![Box::new(src), Box::new(zsrc)];

@@ -14,8 +14,6 @@ use broker::signing::{PolicySigner, UNSIGNED};
 use broker::{Codec, Limits, Meta, Policy, RejectCounters, RejectReason, RobotCommand, RunKeys};
 use deploy::command::{Command, CommandSource};
 use deploy::net::{check_policy_sample, LinkConfig, PolicyEvent, PolicySelect, Refusal, RobotLink};
-use deploy::obs::ObsSpace;
-use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
 use deploy::signing::SigningError;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -23,30 +21,7 @@ use zenoh::Wait;
 const RUN: &str = "robot-net-test";
 
 fn policy_file(version: u64, bias: f32) -> Vec<u8> {
-    let layout = ObsSpace::Minimal.layout();
-    let d = layout.dim();
-    let mut meta = PolicyMeta::a1(ActionSpace::Cpg, layout.terms().to_vec());
-    meta.policy_version = version;
-    let sizes = [d, 8, 12];
-    let layers = sizes
-        .windows(2)
-        .enumerate()
-        .map(|(k, w)| {
-            let n = w[0] * w[1];
-            (
-                (0..n).map(|i| ((i * 7 + k) % 13) as f32 * 0.01).collect(),
-                vec![bias; w[1]],
-            )
-        })
-        .collect();
-    PolicyFile {
-        meta,
-        layers,
-        obs_mean: vec![0.0; d],
-        obs_std: vec![1.0; d],
-    }
-    .to_bytes()
-    .unwrap()
+    crate::common::pattern_policy_bytes(bias, |meta| meta.policy_version = version)
 }
 
 /// What the learner's `Broadcaster::publish` puts: signed file, the actors' std.
@@ -152,14 +127,6 @@ fn policy_samples_are_checked() {
     assert!(rejects.get(RejectReason::Truncated) >= 6);
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 fn next_event(link: &RobotLink) -> PolicyEvent {
     link.recv_event(Duration::from_secs(5))
         .expect("policy event within 5 s")
@@ -167,7 +134,7 @@ fn next_event(link: &RobotLink) -> PolicyEvent {
 
 #[test]
 fn live_policy_and_command_keys() {
-    let port = free_port();
+    let port = crate::common::net::free_port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let router = zenoh::open(session::router_config(&[&ep]).unwrap())
         .wait()

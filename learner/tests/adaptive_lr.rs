@@ -1,9 +1,9 @@
 //! The KL-adaptive learning rate follows rsl_rl's rule, on a script and inside updates.
 
+use crate::toy;
 use candle_core::Device;
 use learner::ppo::{adapt_learning_rate, Ppo, PpoConfig};
 use learner::storage::RolloutStorage;
-use learner::toy;
 
 #[test]
 fn scripted_kl_sequence() {

@@ -10,30 +10,24 @@ use deploy::policy::Mlp;
 use learner::runner::{Runner, TrainConfig};
 
 fn tiny(dir: &std::path::Path, critic: bool) -> TrainConfig {
-    let mut c = TrainConfig::from_toml_str(&format!(
-        r#"
-name = "asym"
-num_envs = 4
-num_steps_per_env = 8
-threads = 2
-max_iterations = 2
-save_interval = 1
+    let critic_obs = if critic { "critic_obs = \"full\"" } else { "" };
+    crate::common::tiny_config(
+        dir,
+        "asym",
+        2,
+        1,
+        &format!(
+            r#"
 [env]
 obs = "minimal"
-{}
+{critic_obs}
 [env.command]
 vx = [0.5, 0.5]
 [ppo]
 obs_normalization = true
-[ppo.model]
-actor_hidden_dims = [32, 32]
-critic_hidden_dims = [32, 32]
-"#,
-        if critic { "critic_obs = \"full\"" } else { "" }
-    ))
-    .unwrap();
-    c.out_dir = Some(dir.to_path_buf());
-    c
+"#
+        ),
+    )
 }
 
 #[test]

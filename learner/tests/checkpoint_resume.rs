@@ -1,10 +1,10 @@
 //! 6 iterations straight vs 3 + checkpoint (file) + load + 3 give bit-identical learners.
 
+use crate::toy::{self, PointMass, PointMassState};
 use candle_core::Device;
 use learner::checkpoint;
 use learner::ppo::{Ppo, PpoConfig};
 use learner::storage::RolloutStorage;
-use learner::toy::{self, PointMass, PointMassState};
 
 const N: usize = 32;
 const T: usize = 16;

@@ -28,42 +28,37 @@ fn spec(seeds: usize, duration_s: f64) -> EvalSpec {
     }
 }
 
-#[test]
-fn open_loop_trot_figures() {
-    let (r, rec) = eval::evaluate(
+/// The open-loop trot (zero network, full observation, default environment) evaluated
+/// with recording on.
+fn recorded_open_loop(seeds: usize, duration_s: f64) -> (eval::EvalResult, eval::Recording) {
+    eval::evaluate(
         &zero(ObsSpace::Full),
         &EnvConfig::default(),
         &EvalSpec {
             record: true,
-            ..spec(3, 10.0)
+            ..spec(seeds, duration_s)
         },
     )
-    .expect("eval");
+    .expect("eval")
+}
+
+/// `lo < v < hi`, else a failure naming `what` and `v`.
+fn assert_between(v: f64, lo: f64, hi: f64, what: &str) {
+    assert!(v > lo && v < hi, "{what} {v}");
+}
+
+#[test]
+fn open_loop_trot_figures() {
+    let (r, rec) = recorded_open_loop(3, 10.0);
     assert_eq!(r.falls, 0, "{r:#?}");
-    assert!(r.vx > 0.35 && r.vx < 0.7, "vx {}", r.vx);
+    assert_between(r.vx, 0.35, 0.7, "vx");
     assert!(r.vy.abs() < 0.15 && r.wz.abs() < 0.3, "{r:#?}");
     // ω = 2.25 Hz → one touch-down per 1/2.25 s (contacts sampled at 100 Hz).
     assert!((r.period - 1.0 / 2.25).abs() < 0.04, "period {}", r.period);
-    assert!(
-        r.duty_factor > 0.4 && r.duty_factor < 2.5,
-        "DF {}",
-        r.duty_factor
-    );
-    assert!(
-        r.body_height > 0.25 && r.body_height < 0.34,
-        "height {}",
-        r.body_height
-    );
-    assert!(
-        r.clearance > 0.02 && r.clearance < 0.1,
-        "clearance {}",
-        r.clearance
-    );
-    assert!(
-        r.cost_of_transport > 0.1 && r.cost_of_transport < 20.0,
-        "CoT {}",
-        r.cost_of_transport
-    );
+    assert_between(r.duty_factor, 0.4, 2.5, "DF");
+    assert_between(r.body_height, 0.25, 0.34, "height");
+    assert_between(r.clearance, 0.02, 0.1, "clearance");
+    assert_between(r.cost_of_transport, 0.1, 20.0, "CoT");
     // Recorded at the policy rate for the whole episode.
     assert_eq!(rec.frames.len(), 1000);
     // Desired feet follow the mapping: z = −h + g_c·sinθ in swing.
@@ -201,15 +196,7 @@ fn a_mismatched_config_is_refused() {
 fn mcap_and_plots_are_written() {
     let dir = std::env::temp_dir().join(format!("cpgrl-eval-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let (_, rec) = eval::evaluate(
-        &zero(ObsSpace::Full),
-        &EnvConfig::default(),
-        &EvalSpec {
-            record: true,
-            ..spec(1, 4.0)
-        },
-    )
-    .expect("eval");
+    let (_, rec) = recorded_open_loop(1, 4.0);
     let mcap_path = dir.join("eval.mcap");
     eval::write_mcap(&rec, &mcap_path).expect("mcap");
     let bytes = std::fs::read(&mcap_path).expect("read");

@@ -3,10 +3,10 @@
 //! sample pushes the policy the same way, ≈ 0 when the advantages are noise, and NaN
 //! while only the critic learns.
 
+use crate::toy;
 use candle_core::Device;
 use learner::ppo::{mean_pairwise_cosine, Ppo, PpoConfig, Schedule};
 use learner::storage::RolloutStorage;
-use learner::toy;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

@@ -3,10 +3,10 @@
 //! update begins at (KL 0 before the first step), and its importance weights
 //! `π_prox / π_behav` average to ≈ 1 over the behaviour policy's samples.
 
+use crate::toy;
 use candle_core::Device;
 use learner::ppo::{Ppo, PpoConfig, ProximalPolicy};
 use learner::storage::RolloutStorage;
-use learner::toy;
 
 fn learner(p: ProximalPolicy) -> Ppo {
     let mut cfg = PpoConfig::default();

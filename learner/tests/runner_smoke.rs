@@ -4,22 +4,7 @@
 use learner::runner::{Runner, TrainConfig};
 
 fn tiny(dir: &std::path::Path) -> TrainConfig {
-    let mut c = TrainConfig::from_toml_str(
-        r#"
-name = "smoke"
-num_envs = 4
-num_steps_per_env = 8
-threads = 2
-max_iterations = 2
-save_interval = 1
-[ppo.model]
-actor_hidden_dims = [32, 32]
-critic_hidden_dims = [32, 32]
-"#,
-    )
-    .unwrap();
-    c.out_dir = Some(dir.to_path_buf());
-    c
+    crate::common::tiny_config(dir, "smoke", 2, 1, "")
 }
 
 #[test]

@@ -10,32 +10,19 @@ use learner::selection::{outcomes, score, Outcome, SelectionConfig, Selector, Sn
 use std::path::Path;
 
 fn tiny(dir: &Path, iterations: u64) -> TrainConfig {
-    let mut c = TrainConfig::from_toml_str(&format!(
-        r#"
-name = "sel"
-num_envs = 4
-num_steps_per_env = 8
-threads = 2
-max_iterations = {iterations}
-save_interval = 2
+    let tables = r#"
 [env.command]
 vx = [0.3, 0.7]
 [env.cpg]
 init_phi_common = [-3.14, 3.14]
-[ppo.model]
-actor_hidden_dims = [32, 32]
-critic_hidden_dims = [32, 32]
 [eval]
 interval = 2
 commands = [[0.5, 0.0, 0.0], [0.0, 0.0, 0.6]]
 seeds = 2
 duration_s = 1.0
 measure_from_s = 0.4
-"#
-    ))
-    .unwrap();
-    c.out_dir = Some(dir.to_path_buf());
-    c
+"#;
+    crate::common::tiny_config(dir, "sel", iterations, 2, tables)
 }
 
 /// A fresh scratch directory for one test.

@@ -3,10 +3,10 @@
 //! the untrained policy scores 12–21) reaches ≥ 80 within 60 iterations of
 //! 64 envs × 24 steps, with [64, 64] networks and the paper's PPO settings.
 
+use crate::toy;
 use candle_core::Device;
 use learner::ppo::{Ppo, PpoConfig};
 use learner::storage::RolloutStorage;
-use learner::toy;
 
 const TARGET: f32 = 80.0;
 const MAX_ITERS: usize = 60;

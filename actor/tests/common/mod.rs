@@ -1,9 +1,13 @@
-//! Helpers for the end-to-end robot tests: spawn the real `sim-a1` binary on an ephemeral
-//! 127.0.0.1 port, read its ground truth, send it control lines; write a small
-//! deterministic random-weight policy.
+//! Helpers shared by the `actor` tests: the A1 model and one sim config per joint model
+//! (the sim tests hold under both); for the end-to-end robot tests, spawn the real
+//! `sim-a1` binary on an ephemeral 127.0.0.1 port, read its ground truth, send it control
+//! lines and joint targets; write a small deterministic random-weight policy.
 #![allow(dead_code)]
 
+use actor::robot::{JointModel, RobotModel};
+use actor::sim::SimConfig;
 use actor::sim_a1::GroundTruth;
+use deploy::a1::LowCmd;
 use deploy::obs::ObsSpace;
 use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
 use std::io::{BufRead, BufReader, Write};
@@ -11,6 +15,35 @@ use std::net::SocketAddr;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// The A1 robot model the sim tests share.
+pub fn a1_model() -> Arc<RobotModel> {
+    Arc::new(RobotModel::a1().unwrap())
+}
+
+/// A `SimConfig` with this joint model and every other field default.
+pub fn sim_config(joint_model: JointModel) -> SimConfig {
+    SimConfig {
+        joint_model,
+        ..Default::default()
+    }
+}
+
+/// Each joint model with its [`sim_config`]: the sim tests must hold under both.
+pub fn joint_model_configs() -> [(JointModel, SimConfig); 2] {
+    [JointModel::Impulse, JointModel::Multibody].map(|jm| (jm, sim_config(jm)))
+}
+
+/// Joint position targets `q` on every motor, zero velocity target, gains `kp` and `kd`.
+pub fn set_pd_targets(cmd: &mut LowCmd, q: &[f64; 12], kp: f32, kd: f32) {
+    for j in 0..12 {
+        let m = &mut cmd.motor_cmd[j];
+        m.q = q[j] as f32;
+        m.dq = 0.0;
+        m.kp = kp;
+        m.kd = kd;
+    }
+}
 
 #[derive(serde::Deserialize, Debug, Clone, Copy)]
 pub struct Truth {

@@ -9,14 +9,9 @@ use std::time::Duration;
 use broker::session::{self, TlsFiles};
 use zenoh::Session;
 
-/// A free TCP port on 127.0.0.1 (bind :0, read, release).
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+pub mod net;
+
+pub use net::free_port;
 
 pub fn tcp(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
@@ -72,6 +67,15 @@ pub fn scratch_dir(tag: &str) -> PathBuf {
     d
 }
 
+/// The `openssl req` arguments for a new P-256 key, unencrypted.
+const EC_KEY: [&str; 5] = [
+    "-newkey",
+    "ec",
+    "-pkeyopt",
+    "ec_paramgen_curve:prime256v1",
+    "-nodes",
+];
+
 fn openssl(dir: &Path, args: &[&str]) -> Result<(), String> {
     let out = Command::new("openssl")
         .args(args)
@@ -101,26 +105,24 @@ impl TestPki {
         openssl(
             &dir,
             &[
-                "req",
-                "-x509",
-                "-newkey",
-                "ec",
-                "-pkeyopt",
-                "ec_paramgen_curve:prime256v1",
-                "-nodes",
-                "-keyout",
-                "ca.key",
-                "-out",
-                "ca.pem",
-                "-days",
-                "2",
-                "-subj",
-                "/CN=cpgrl-test-ca",
-                "-addext",
-                "basicConstraints=critical,CA:TRUE",
-                "-addext",
-                "keyUsage=critical,keyCertSign,cRLSign",
-            ],
+                &["req", "-x509"][..],
+                &EC_KEY,
+                &[
+                    "-keyout",
+                    "ca.key",
+                    "-out",
+                    "ca.pem",
+                    "-days",
+                    "2",
+                    "-subj",
+                    "/CN=cpgrl-test-ca",
+                    "-addext",
+                    "basicConstraints=critical,CA:TRUE",
+                    "-addext",
+                    "keyUsage=critical,keyCertSign,cRLSign",
+                ][..],
+            ]
+            .concat(),
         )?;
         std::fs::write(
             dir.join("leaf.ext"),
@@ -138,19 +140,11 @@ impl TestPki {
             openssl(
                 &dir,
                 &[
-                    "req",
-                    "-newkey",
-                    "ec",
-                    "-pkeyopt",
-                    "ec_paramgen_curve:prime256v1",
-                    "-nodes",
-                    "-keyout",
-                    &key,
-                    "-out",
-                    &csr,
-                    "-subj",
-                    &subj,
-                ],
+                    &["req"][..],
+                    &EC_KEY,
+                    &["-keyout", &key, "-out", &csr, "-subj", &subj],
+                ]
+                .concat(),
             )?;
             openssl(
                 &dir,

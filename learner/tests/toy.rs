@@ -11,9 +11,9 @@
 //! on the seeded evaluation set of the tests (the approach costs ~12 steps on average);
 //! an untrained policy scores 12–21 there.
 
-use crate::checkpoint::RngState;
-use crate::ppo::{Ppo, PpoError, UpdateStats};
-use crate::storage::{RolloutStorage, Transition};
+use learner::checkpoint::RngState;
+use learner::ppo::{Ppo, PpoError, UpdateStats};
+use learner::storage::{RolloutStorage, Transition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -29,9 +29,11 @@ const FORCE: f32 = 2.0;
 const DAMPING: f32 = 0.5;
 const BOUND: f32 = 2.0;
 
-/// N point masses.
-#[derive(Debug, Clone)]
-pub struct PointMass {
+/// N point masses with their RNG `R`: the live generator ([`PointMass`]) or its
+/// serializable state ([`PointMassState`], for checkpoints).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointMassOf<R> {
     /// Positions.
     pub x: Vec<f32>,
     /// Velocities.
@@ -42,29 +44,31 @@ pub struct PointMass {
     pub t: Vec<u32>,
     /// Return so far of the running episode.
     pub ep_return: Vec<f32>,
-    /// Returns of the episodes finished since the last [`Self::take_finished`].
-    pub finished: Vec<f32>,
-    rng: ChaCha8Rng,
-}
-
-/// Serializable state of [`PointMass`] (for checkpoints).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PointMassState {
-    /// Positions.
-    pub x: Vec<f32>,
-    /// Velocities.
-    pub v: Vec<f32>,
-    /// Targets.
-    pub g: Vec<f32>,
-    /// Steps into the episode.
-    pub t: Vec<u32>,
-    /// Running returns.
-    pub ep_return: Vec<f32>,
-    /// Finished returns not yet taken.
+    /// Returns of the episodes finished since the last [`PointMass::take_finished`].
     pub finished: Vec<f32>,
     /// RNG.
-    pub rng: RngState,
+    pub rng: R,
+}
+
+/// N point masses.
+pub type PointMass = PointMassOf<ChaCha8Rng>;
+
+/// Serializable state of [`PointMass`] (for checkpoints).
+pub type PointMassState = PointMassOf<RngState>;
+
+impl<R> PointMassOf<R> {
+    /// The same point masses with another RNG.
+    fn with_rng<S>(&self, rng: S) -> PointMassOf<S> {
+        PointMassOf {
+            x: self.x.clone(),
+            v: self.v.clone(),
+            g: self.g.clone(),
+            t: self.t.clone(),
+            ep_return: self.ep_return.clone(),
+            finished: self.finished.clone(),
+            rng,
+        }
+    }
 }
 
 impl PointMass {
@@ -89,11 +93,6 @@ impl PointMass {
     /// Number of envs.
     pub fn len(&self) -> usize {
         self.x.len()
-    }
-
-    /// True when there is no env.
-    pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
     }
 
     fn reset(&mut self, i: usize) {
@@ -157,28 +156,12 @@ impl PointMass {
 
     /// Snapshot.
     pub fn state(&self) -> PointMassState {
-        PointMassState {
-            x: self.x.clone(),
-            v: self.v.clone(),
-            g: self.g.clone(),
-            t: self.t.clone(),
-            ep_return: self.ep_return.clone(),
-            finished: self.finished.clone(),
-            rng: RngState::of(&self.rng),
-        }
+        self.with_rng(RngState::of(&self.rng))
     }
 
     /// Restore a snapshot.
     pub fn from_state(s: &PointMassState) -> Self {
-        Self {
-            x: s.x.clone(),
-            v: s.v.clone(),
-            g: s.g.clone(),
-            t: s.t.clone(),
-            ep_return: s.ep_return.clone(),
-            finished: s.finished.clone(),
-            rng: s.rng.to_rng(),
-        }
+        s.with_rng(s.rng.to_rng())
     }
 }
 

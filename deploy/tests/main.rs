@@ -1,0 +1,14 @@
+//! The integration tests of `deploy`, one module per behaviour, linked into one test
+//! binary (one link instead of one per file).
+
+mod a1_udp;
+mod a1_wire;
+mod command_line;
+mod common;
+mod controller_math;
+mod policy_file;
+mod policy_mlp;
+mod policy_reload;
+mod policy_signing;
+mod safety_fsm;
+mod zenoh_link;
