@@ -8,12 +8,12 @@
 //! Needs no config file: the environment comes from the learner's run spec. Retries forever
 //! while the router or the learner is away. Exits cleanly on SIGINT / SIGTERM.
 
+mod stop;
+
 use actor::worker::{self, WorkerArgs};
 use anyhow::{Context, Result};
 use clap::Parser;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 /// Command line of an actor (shared with `learner actor`).
 #[derive(Debug, Parser)]
@@ -93,35 +93,9 @@ fn main() -> Result<()> {
         trusted_keys,
         max_chunks: cli.max_chunks,
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    install_stop(stop.clone())?;
+    // SIGINT / SIGTERM: the worker checks the flag between steps.
+    let stop = stop::stop_on_signals()?;
     let stats = worker::run(&args, stop.clone()).context("actor")?;
     eprintln!("{}", serde_json::to_string(&stats)?);
-    Ok(())
-}
-
-/// SIGINT / SIGTERM set `stop` (a tokio signal thread; the worker checks it between steps).
-fn install_stop(stop: Arc<AtomicBool>) -> Result<()> {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
-    std::thread::Builder::new()
-        .name("signals".into())
-        .spawn(move || {
-            rt.block_on(async move {
-                use tokio::signal::unix::{signal, SignalKind};
-                let (Ok(mut term), Ok(mut int)) = (
-                    signal(SignalKind::terminate()),
-                    signal(SignalKind::interrupt()),
-                ) else {
-                    return;
-                };
-                tokio::select! {
-                    _ = term.recv() => {},
-                    _ = int.recv() => {},
-                }
-                stop.store(true, Ordering::Relaxed);
-            })
-        })?;
     Ok(())
 }

@@ -170,6 +170,27 @@ fn path_json(p: &Path) -> Result<String, SessionError> {
     Ok(Value::from(s).to_string())
 }
 
+/// `root_ca_certificate`, `<side>_certificate` and `<side>_private_key` (`side`: `listen`
+/// or `connect`) from `files`, in that order.
+fn set_tls_files(cfg: &mut Config, files: &TlsFiles, side: &str) -> Result<(), SessionError> {
+    let tls = "transport/link/tls";
+    set(
+        cfg,
+        &format!("{tls}/root_ca_certificate"),
+        &path_json(&files.root_ca)?,
+    )?;
+    set(
+        cfg,
+        &format!("{tls}/{side}_certificate"),
+        &path_json(&files.cert)?,
+    )?;
+    set(
+        cfg,
+        &format!("{tls}/{side}_private_key"),
+        &path_json(&files.key)?,
+    )
+}
+
 /// TLS listener settings; `mtls` demands and verifies a client certificate signed by
 /// `root_ca` (needed for ACL subjects by certificate common name). Also restricts the
 /// node to the `tls` protocol.
@@ -178,21 +199,7 @@ pub fn apply_tls_listener(
     files: &TlsFiles,
     mtls: bool,
 ) -> Result<(), SessionError> {
-    set(
-        cfg,
-        "transport/link/tls/root_ca_certificate",
-        &path_json(&files.root_ca)?,
-    )?;
-    set(
-        cfg,
-        "transport/link/tls/listen_certificate",
-        &path_json(&files.cert)?,
-    )?;
-    set(
-        cfg,
-        "transport/link/tls/listen_private_key",
-        &path_json(&files.key)?,
-    )?;
+    set_tls_files(cfg, files, "listen")?;
     set(
         cfg,
         "transport/link/tls/enable_mtls",
@@ -209,21 +216,7 @@ pub fn apply_tls_listener(
 /// router logs "peer sent no certificates" and the client retries forever.
 pub fn apply_tls_client(cfg: &mut Config, files: &TlsFiles) -> Result<(), SessionError> {
     set(cfg, "transport/link/tls/enable_mtls", "true")?;
-    set(
-        cfg,
-        "transport/link/tls/root_ca_certificate",
-        &path_json(&files.root_ca)?,
-    )?;
-    set(
-        cfg,
-        "transport/link/tls/connect_certificate",
-        &path_json(&files.cert)?,
-    )?;
-    set(
-        cfg,
-        "transport/link/tls/connect_private_key",
-        &path_json(&files.key)?,
-    )?;
+    set_tls_files(cfg, files, "connect")?;
     set(cfg, "transport/link/tls/verify_name_on_connect", "true")?;
     set(cfg, "transport/link/protocols", r#"["tls"]"#)
 }
@@ -430,74 +423,52 @@ pub async fn open(cfg: Config) -> Result<Session, SessionError> {
     zenoh::open(cfg).await.map_err(zerr)
 }
 
-/// Policy versions: Block, DataHigh, reliable. Messages are small (≪ 1 MB) and must not be
-/// lost; late joiners use the `policy/latest` queryable instead of a cache.
-pub async fn policy_publisher(
+/// Declare a publisher on `key` with this congestion control, priority and express flag.
+async fn publisher(
     session: &Session,
     key: String,
+    congestion_control: CongestionControl,
+    priority: Priority,
+    express: bool,
 ) -> Result<Publisher<'static>, SessionError> {
     session
         .declare_publisher(key)
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::DataHigh)
+        .congestion_control(congestion_control)
+        .priority(priority)
+        .express(express)
         .await
         .map_err(zerr)
 }
 
-/// Trajectory chunks: Block, Data. Only send when a [`CreditGate`] allows it, so the
-/// publisher never sits in Block long enough for zenoh to close the transport
-/// (`wait_before_close`, 5 s).
-pub async fn trajectory_publisher(
-    session: &Session,
-    key: String,
-) -> Result<Publisher<'static>, SessionError> {
-    session
-        .declare_publisher(key)
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::Data)
-        .await
-        .map_err(zerr)
+/// One `pub async fn name(session, key)` per entry: a [`publisher`] with the entry's
+/// (congestion control, priority, express).
+macro_rules! publishers {
+    ($($(#[$doc:meta])* $name:ident => ($cc:ident, $prio:ident, $express:literal);)*) => {$(
+        $(#[$doc])*
+        pub async fn $name(
+            session: &Session,
+            key: String,
+        ) -> Result<Publisher<'static>, SessionError> {
+            publisher(session, key, CongestionControl::$cc, Priority::$prio, $express).await
+        }
+    )*};
 }
 
-/// Credits: Block, InteractiveHigh, express (tiny and latency-sensitive: actors wait on them).
-pub async fn credit_publisher(
-    session: &Session,
-    key: String,
-) -> Result<Publisher<'static>, SessionError> {
-    session
-        .declare_publisher(key)
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::InteractiveHigh)
-        .express(true)
-        .await
-        .map_err(zerr)
-}
-
-/// Robot commands: Block, RealTime, express.
-pub async fn command_publisher(
-    session: &Session,
-    key: String,
-) -> Result<Publisher<'static>, SessionError> {
-    session
-        .declare_publisher(key)
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::RealTime)
-        .express(true)
-        .await
-        .map_err(zerr)
-}
-
-/// Metrics: Drop, DataLow (telemetry must never slow training; drops are acceptable).
-pub async fn metrics_publisher(
-    session: &Session,
-    key: String,
-) -> Result<Publisher<'static>, SessionError> {
-    session
-        .declare_publisher(key)
-        .congestion_control(CongestionControl::Drop)
-        .priority(Priority::DataLow)
-        .await
-        .map_err(zerr)
+publishers! {
+    /// Policy versions: Block, DataHigh, reliable. Messages are small (≪ 1 MB) and must not
+    /// be lost; late joiners use the `policy/latest` queryable instead of a cache.
+    policy_publisher => (Block, DataHigh, false);
+    /// Trajectory chunks: Block, Data. Only send when a [`CreditGate`] allows it, so the
+    /// publisher never sits in Block long enough for zenoh to close the transport
+    /// (`wait_before_close`, 5 s).
+    trajectory_publisher => (Block, Data, false);
+    /// Credits: Block, InteractiveHigh, express (tiny and latency-sensitive: actors wait on
+    /// them).
+    credit_publisher => (Block, InteractiveHigh, true);
+    /// Robot commands: Block, RealTime, express.
+    command_publisher => (Block, RealTime, true);
+    /// Metrics: Drop, DataLow (telemetry must never slow training; drops are acceptable).
+    metrics_publisher => (Drop, DataLow, false);
 }
 
 /// Declare a liveliness token (e.g. [`crate::keys::RunKeys::alive_actor`]); it disappears

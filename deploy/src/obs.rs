@@ -262,52 +262,20 @@ impl ObsSpace {
     /// The ordered terms of the preset.
     pub fn terms(self) -> Vec<ObsTerm> {
         use ObsTerm::*;
-        let cpg_full = [
-            CpgR,
-            CpgRDot,
-            CpgThetaSin,
-            CpgThetaCos,
-            CpgThetaDot,
-            CpgPhi,
-            CpgPhiDot,
-        ];
+        let base = [Command, BaseLinVel, BaseAngVel, ProjectedGravity];
+        let cpg = [CpgR, CpgRDot, CpgThetaSin, CpgThetaCos, CpgThetaDot];
+        let phase = [CpgPhi, CpgPhiDot];
         match self {
-            ObsSpace::Full => {
-                let mut v = vec![
-                    Command,
-                    BaseLinVel,
-                    BaseAngVel,
-                    ProjectedGravity,
-                    JointPos,
-                    JointVel,
-                    FootContact,
-                    LastAction,
-                ];
-                v.extend(cpg_full);
-                v
-            }
-            ObsSpace::Medium => {
-                let mut v = vec![
-                    Command,
-                    BaseLinVel,
-                    BaseAngVel,
-                    ProjectedGravity,
-                    FootContact,
-                ];
-                v.extend(cpg_full);
-                v
-            }
-            ObsSpace::Minimal => vec![
-                FootContact,
-                CpgR,
-                CpgRDot,
-                CpgThetaSin,
-                CpgThetaCos,
-                CpgThetaDot,
-            ],
-            ObsSpace::MinimalNoContact => {
-                vec![CpgR, CpgRDot, CpgThetaSin, CpgThetaCos, CpgThetaDot]
-            }
+            ObsSpace::Full => [
+                &base[..],
+                &[JointPos, JointVel, FootContact, LastAction],
+                &cpg,
+                &phase,
+            ]
+            .concat(),
+            ObsSpace::Medium => [&base[..], &[FootContact], &cpg, &phase].concat(),
+            ObsSpace::Minimal => [&[FootContact][..], &cpg].concat(),
+            ObsSpace::MinimalNoContact => cpg.to_vec(),
         }
     }
 

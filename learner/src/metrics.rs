@@ -76,6 +76,57 @@ pub struct IterationMetrics {
     pub update_s: f64,
 }
 
+/// A fixed CSV column: its name (the [`IterationMetrics`] field's) and how the field is
+/// written (as f64) and read back.
+struct Column {
+    name: &'static str,
+    get: fn(&IterationMetrics) -> f64,
+    set: fn(&mut IterationMetrics, f64),
+}
+
+/// A field type of a CSV column: f64, or a count stored as u64.
+trait ColumnValue {
+    fn to_f64(self) -> f64;
+    fn from_f64(x: f64) -> Self;
+}
+
+impl ColumnValue for f64 {
+    fn to_f64(self) -> f64 {
+        self
+    }
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+}
+
+impl ColumnValue for u64 {
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    fn from_f64(x: f64) -> Self {
+        x as u64
+    }
+}
+
+/// One [`Column`] per named field, in this order.
+macro_rules! columns {
+    ($($field:ident),* $(,)?) => {
+        [$(Column {
+            name: stringify!($field),
+            get: |m| m.$field.to_f64(),
+            set: |m, x| m.$field = ColumnValue::from_f64(x),
+        }),*]
+    };
+}
+
+/// The fixed columns of `metrics.csv`, in file order (the reward terms follow).
+const COLUMNS: [Column; 21] = columns! {
+    iteration, policy_version, env_steps, wall_s, mean_return, mean_episode_s, fall_rate,
+    episodes, mean_reward, vx_error, kl, learning_rate, entropy, action_std, value_loss,
+    surrogate_loss, grad_cosine, collect_samples_per_s, update_samples_per_s, collect_s,
+    update_s,
+};
+
 /// Writes the CSV and MCAP logs and keeps the history for the plots.
 pub struct MetricsLog {
     dir: PathBuf,
@@ -181,29 +232,7 @@ impl MetricsLog {
     /// Append one row.
     pub fn push(&mut self, mut m: IterationMetrics) -> Result<(), MetricsError> {
         m.wall_s += self.wall_offset_s;
-        let fixed = [
-            ("iteration", m.iteration as f64),
-            ("policy_version", m.policy_version as f64),
-            ("env_steps", m.env_steps as f64),
-            ("wall_s", m.wall_s),
-            ("mean_return", m.mean_return),
-            ("mean_episode_s", m.mean_episode_s),
-            ("fall_rate", m.fall_rate),
-            ("episodes", m.episodes as f64),
-            ("mean_reward", m.mean_reward),
-            ("vx_error", m.vx_error),
-            ("kl", m.kl),
-            ("learning_rate", m.learning_rate),
-            ("entropy", m.entropy),
-            ("action_std", m.action_std),
-            ("value_loss", m.value_loss),
-            ("surrogate_loss", m.surrogate_loss),
-            ("grad_cosine", m.grad_cosine),
-            ("collect_samples_per_s", m.collect_samples_per_s),
-            ("update_samples_per_s", m.update_samples_per_s),
-            ("collect_s", m.collect_s),
-            ("update_s", m.update_s),
-        ];
+        let fixed = COLUMNS.map(|c| (c.name, (c.get)(&m)));
         let names = match &self.term_names {
             Some(names) => names,
             None => {
@@ -292,33 +321,10 @@ pub fn read_csv(path: &Path) -> Result<Vec<IterationMetrics>, MetricsError> {
                     k + 2
                 ))
             })?;
-            match *h {
-                "iteration" => m.iteration = x as u64,
-                "policy_version" => m.policy_version = x as u64,
-                "env_steps" => m.env_steps = x as u64,
-                "wall_s" => m.wall_s = x,
-                "mean_return" => m.mean_return = x,
-                "mean_episode_s" => m.mean_episode_s = x,
-                "fall_rate" => m.fall_rate = x,
-                "episodes" => m.episodes = x as u64,
-                "mean_reward" => m.mean_reward = x,
-                "vx_error" => m.vx_error = x,
-                "kl" => m.kl = x,
-                "learning_rate" => m.learning_rate = x,
-                "entropy" => m.entropy = x,
-                "action_std" => m.action_std = x,
-                "value_loss" => m.value_loss = x,
-                "surrogate_loss" => m.surrogate_loss = x,
-                "grad_cosine" => m.grad_cosine = x,
-                "collect_samples_per_s" => m.collect_samples_per_s = x,
-                "update_samples_per_s" => m.update_samples_per_s = x,
-                "collect_s" => m.collect_s = x,
-                "update_s" => m.update_s = x,
-                other => {
-                    if let Some(t) = other.strip_prefix("term_") {
-                        m.terms.insert(t.to_string(), x);
-                    }
-                }
+            if let Some(c) = COLUMNS.iter().find(|c| c.name == *h) {
+                (c.set)(&mut m, x);
+            } else if let Some(t) = h.strip_prefix("term_") {
+                m.terms.insert(t.to_string(), x);
             }
         }
         out.push(m);
