@@ -4,7 +4,7 @@
 //! A trained policy tracks its command with a static bias (e.g. the shipped omni policy
 //! turns at 0.48 rad/s when asked for 0.6, and side-steps with a small vx and ωz drift):
 //! the paper's reward, exp(−e²/0.25), pays almost nothing for the last 0.1 of error, so
-//! PPO leaves it (docs/results.md, section 2d). The bias is static and the response is
+//! PPO leaves it (docs/results.md, result 3). The bias is static and the response is
 //! monotonic (asked 0.7 / 0.8 rad/s it turns at 0.56 / 0.63), so the classical answer is
 //! integral action on the command: the policy sees
 //!
@@ -20,7 +20,7 @@
 //! process also clamps it to its [`crate::command::CommandLimits`]).
 //!
 //! Use it only on axes the policy was trained to follow: a yaw trim fed to a policy
-//! trained with ωz* = 0 is an input it never saw (docs/results.md, section 2e).
+//! trained with ωz* = 0 is an input it never saw (docs/results.md, the robot stack).
 //!
 //! Pure arithmetic, no I/O, no allocation: [`CommandFeedback::update`] once per policy
 //! step.

@@ -12,6 +12,8 @@
 //! - [`policy`]: the self-describing policy file and its allocation-free inference;
 //! - [`controller`]: the 1 kHz tick that chains CPG → foot → IK → PD;
 //! - [`state`]: the [`state::RobotState`] both the simulator and the robot fill;
+//! - [`rotation`]: the base-orientation helpers (nalgebra quaternions) of the simulator,
+//!   the estimator and the observations;
 //! - [`model`]: the A1 numbers shared by all of the above (joint order, limits, geometry);
 //! - [`a1`]: the Unitree A1 low-level UDP wire codec and robot drivers (UDP, dry run);
 //!
@@ -43,6 +45,7 @@ pub mod net;
 pub mod obs;
 pub mod pd;
 pub mod policy;
+pub mod rotation;
 pub mod runlog;
 pub mod runtime;
 pub mod safety;

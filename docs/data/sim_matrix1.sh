@@ -1,5 +1,5 @@
 #!/bin/bash
-# Reproduces docs/sim_measure_raw.jsonl with the current CLI: every line uses the halfspace ground except the "cuboid_ground" one.
+# Reproduces docs/data/sim_measure_raw.jsonl with the current CLI: every line uses the halfspace ground except the "cuboid_ground" one.
 B=${B:-target/release/sim-measure}
 for it in 1 2 4 8; do $B --halfspace-ground --joints impulse --iters $it --reps 5 --label "impulse_i$it"; done
 for it in 1 2 4 8; do $B --halfspace-ground --joints multibody --iters $it --reps 3 --robots 1,16 --steps 600 --label "multibody_i$it"; done

@@ -1,5 +1,5 @@
 #!/bin/bash
-# Reproduces docs/sim_measure_raw2.jsonl (halfspace ground, the default before the choice).
+# Reproduces docs/data/sim_measure_raw2.jsonl (halfspace ground, the default before the choice).
 B=${B:-target/release/sim-measure}
 for it in 1 2 4 8; do $B --halfspace-ground --joints impulse --iters $it --reps 5 --label "impulse_i$it"; done
 for it in 1 2 4 8; do $B --halfspace-ground --joints multibody --iters $it --reps 3 --robots 1,16 --steps 600 --label "multibody_i$it"; done
