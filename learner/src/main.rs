@@ -1,6 +1,6 @@
 //! `learner`: trains CPG-RL policies.
 //!
-//! - `learner local --config configs/train/forward.toml [--actors 2]`: the single-node test
+//! - `learner local [--config configs/train/forward_cpu.toml] [--actors 2]`: the single-node test
 //!   mode — router in-process, actor processes over zenoh on 127.0.0.1, progress bar,
 //!   metrics, checkpoints, the final policy file;
 //! - `learner serve --config <file> [--listen <ep> | --connect <router>] [--resume]`: the
@@ -38,7 +38,7 @@ enum Cmd {
     #[command(mut_arg("envs", |a| a.help("Override the number of environments")))]
     Train {
         /// Run config (TOML).
-        #[arg(long, default_value = "configs/train/forward.toml")]
+        #[arg(long, default_value = "configs/train/forward_cpu.toml")]
         config: PathBuf,
         /// Resume from the run directory's checkpoint.
         #[arg(long)]
@@ -180,7 +180,7 @@ impl Overrides {
 #[derive(clap::Args)]
 struct Common {
     /// Run config (TOML).
-    #[arg(long, default_value = "configs/train/forward.toml")]
+    #[arg(long, default_value = "configs/train/forward_cpu.toml")]
     config: PathBuf,
     /// Cluster file (configs/cluster/cluster.toml): run id, lag, credits, lease, signing key,
     /// checkpoint dir; flags below override it.
@@ -414,15 +414,27 @@ fn main() -> Result<()> {
             let path = actor::resolve_path(&print);
             let cfg = TrainConfig::from_file(&path)
                 .with_context(|| format!("loading {}", path.display()))?;
+            let mut text = String::new();
             for k in cfg.resolved_keys()? {
                 let value = k.value.as_deref().unwrap_or("(unset)");
                 match &k.default {
-                    Some(d) if Some(d) == k.value.as_ref() => println!("{} = {value}", k.key),
-                    d => println!(
-                        "{} = {value}  # default: {}",
-                        k.key,
-                        d.as_deref().unwrap_or("(unset)")
-                    ),
+                    Some(d) if Some(d) == k.value.as_ref() => {
+                        text += &format!("{} = {value}\n", k.key)
+                    }
+                    d => {
+                        text += &format!(
+                            "{} = {value}  # default: {}\n",
+                            k.key,
+                            d.as_deref().unwrap_or("(unset)")
+                        )
+                    }
+                }
+            }
+            // A closed pipe (`| head`) is not an error.
+            use std::io::Write as _;
+            if let Err(e) = std::io::stdout().write_all(text.as_bytes()) {
+                if e.kind() != std::io::ErrorKind::BrokenPipe {
+                    return Err(e.into());
                 }
             }
         }

@@ -5,6 +5,7 @@ mod adaptive_lr;
 mod asymmetric;
 mod blend;
 mod checkpoint_resume;
+mod cli;
 mod common;
 mod config_table;
 mod curriculum;

@@ -18,7 +18,7 @@ spec:
         - name: learner
           image: cpgrl:latest
           workingDir: /opt/cpgrl
-          command: ["/opt/cpgrl/bin/learner", "serve", "--config", "configs/train/forward.toml",
+          command: ["/opt/cpgrl/bin/learner", "serve", "--config", "configs/train/forward_cpu.toml",
                     "--connect", "tcp/cpgrl-router:7447", "--run", "forward-cluster",
                     "--out", "/data/runs/forward-cluster", "--resume", "--quiet"]
           volumeMounts:

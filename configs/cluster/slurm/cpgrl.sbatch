@@ -25,7 +25,7 @@ srun --nodes=1 --ntasks=1 -w "$HEAD" --overlap \
   "$BIN/broker" --listen tcp/0.0.0.0:7447 --lease-ms 3000 &
 ROUTER=$!
 
-"$BIN/learner" serve --config configs/train/forward.toml --connect "$ENDPOINT" \
+"$BIN/learner" serve --config configs/train/forward_cpu.toml --connect "$ENDPOINT" \
   --run "$RUN_ID" --out "$RUN_DIR" --resume --quiet &
 LEARNER=$!
 trap 'kill -INT $LEARNER; wait $LEARNER; scontrol requeue $SLURM_JOB_ID' USR1

@@ -287,9 +287,10 @@ impl RolloutSource for ZenohSource {
             }
         }
         Ok(format!(
-            "  actors {}  lag≤{}",
+            "  actors {}  lag≤{}  dropped {}",
             status.live_actors.len(),
-            c.max_consumed_lag
+            c.max_consumed_lag,
+            c.dropped_stale
         ))
     }
 

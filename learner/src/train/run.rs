@@ -17,9 +17,14 @@ use crate::ppo::Ppo;
 use crate::selection::Selector;
 use crate::storage::RolloutStorage;
 use deploy::policy::{PolicyFile, PolicyMeta};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// How often a run whose progress bar is not drawn (no terminal, `--quiet`) logs its
+/// one-line summary.
+pub const SUMMARY_PERIOD: Duration = Duration::from_secs(10);
 
 /// Where a run's rollouts come from and where its policies go.
 pub trait RolloutSource {
@@ -80,6 +85,10 @@ pub fn train(
     )?;
     let mut sel = Selector::open(cfg.eval.clone(), cfg.env.clone(), out, ppo.iteration)?;
     let bar = progress_bar(progress, cfg.max_iterations.saturating_sub(ppo.iteration));
+    // Without a drawn bar (systemd, Slurm, CI, a pipe) a summary line every SUMMARY_PERIOD.
+    let summary = !(progress && std::io::stderr().is_terminal());
+    let mut last_summary: Option<Instant> = None;
+    let first_iteration = ppo.iteration;
     let mut batch = Batch::default();
     let mut storage: Option<RolloutStorage> = None;
     source.publish(ppo)?;
@@ -117,6 +126,29 @@ pub fn train(
             m.collect_samples_per_s,
             m.update_samples_per_s
         ));
+        if summary && last_summary.is_none_or(|t| t.elapsed() >= SUMMARY_PERIOD) {
+            last_summary = Some(Instant::now());
+            let elapsed = started.elapsed().as_secs_f64();
+            let per_iteration = elapsed / (ppo.iteration - first_iteration).max(1) as f64;
+            let mut eta_s = cfg.max_iterations.saturating_sub(ppo.iteration) as f64 * per_iteration;
+            if cfg.max_minutes > 0.0 {
+                eta_s = eta_s.min((60.0 * cfg.max_minutes - elapsed).max(0.0));
+            }
+            tracing::info!(
+                iteration = ppo.iteration,
+                of = cfg.max_iterations,
+                env_steps = ppo.env_steps,
+                mean_reward = format_args!("{:.5}", m.mean_reward),
+                vx_error = format_args!("{:.3}", m.vx_error),
+                samples_per_s = format_args!(
+                    "{:.0}",
+                    batch.samples() as f64 / (collect_s + update_s).max(1e-9)
+                ),
+                source = note.trim(),
+                eta_s = format_args!("{eta_s:.0}"),
+                "progress"
+            );
+        }
         tracing::debug!(?m, "iteration");
         log.push(m)?;
         bar.inc(1);
