@@ -5,7 +5,7 @@ use super::broadcast::Broadcaster;
 use super::credits::credit_loop;
 use super::inbox::{on_liveliness, on_trajectory, Counters, Expect, ServeOutcome, Shared, State};
 use super::options::{actor_spec, open_session, zerr, ClusterError, ServeOptions};
-use super::source::{status_from, write_status, ZenohSource};
+use super::source::ZenohSource;
 use crate::runner::{policy_meta, RunnerError};
 use crate::train;
 use broker::msg::{
@@ -196,16 +196,6 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         .priority(zenoh::qos::Priority::DataLow)
         .wait()
         .map_err(zerr)?;
-    write_status(
-        &out,
-        &status_from(
-            &shared.state.lock().unwrap_or_else(|e| e.into_inner()),
-            &shared,
-            incarnation,
-            &ppo,
-            false,
-        ),
-    )?;
     let mut source = ZenohSource {
         session: session.clone(),
         keys,
@@ -225,6 +215,7 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         last_status: Instant::now(),
         last_wait_log: Instant::now(),
     };
+    source.write_status(&source.status(&ppo, false))?;
     let outcome = train::train(
         &cfg,
         &mut ppo,

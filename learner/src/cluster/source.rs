@@ -168,13 +168,7 @@ impl Drop for ZenohSource {
 }
 
 /// The status from the inbox state.
-pub(super) fn status_from(
-    st: &State,
-    shared: &Shared,
-    incarnation: u64,
-    ppo: &Ppo,
-    finished: bool,
-) -> Status {
+fn status_from(st: &State, shared: &Shared, incarnation: u64, ppo: &Ppo, finished: bool) -> Status {
     Status {
         learner_incarnation: format!("{incarnation:016x}"),
         iteration: ppo.iteration,
@@ -191,7 +185,7 @@ pub(super) fn status_from(
 }
 
 /// Write `out/cluster_status.json` atomically.
-pub(super) fn write_status(out: &std::path::Path, s: &Status) -> Result<(), ClusterError> {
+fn write_status(out: &std::path::Path, s: &Status) -> Result<(), ClusterError> {
     let json = serde_json::to_vec_pretty(s).map_err(|e| ClusterError::Options(e.to_string()))?;
     write_atomic_bytes(&out.join("cluster_status.json"), &json)?;
     Ok(())
