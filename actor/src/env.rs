@@ -621,7 +621,7 @@ impl EnvBatch {
                 });
                 self.observe(i, &mut out.final_obs[i * d..(i + 1) * d]);
                 self.reset_env(i);
-            } else if self.envs[i].step % self.resample_steps == 0 {
+            } else if self.envs[i].step.is_multiple_of(self.resample_steps) {
                 self.sample_command(i);
             }
             self.observe(i, &mut out.obs[i * d..(i + 1) * d]);

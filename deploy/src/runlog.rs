@@ -517,7 +517,7 @@ impl McapLog {
                     mode: k.mode.name(),
                 };
                 self.put(self.ch.timing, k.t, &timing)?;
-                if self.ticks % 10 == 0 {
+                if self.ticks.is_multiple_of(10) {
                     let [w, x, y, z] = k.quat;
                     let tf = serde_json::json!({"transforms": [{
                         "timestamp": stamp(k.t),

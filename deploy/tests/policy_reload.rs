@@ -103,7 +103,7 @@ impl Bench {
             self.rt.driver_mut().inject(s);
             self.rt
                 .tick_at(self.t0 + Duration::from_millis(self.k as u64));
-            if policy_steps && self.k % 10 == 0 {
+            if policy_steps && self.k.is_multiple_of(10) {
                 self.worker.step();
             }
         }

@@ -72,7 +72,7 @@ fn tick_and_policy_step_do_not_allocate() {
             rt.driver_mut().inject(s);
             COUNT.store(true, Ordering::SeqCst);
             rt.tick_at(t0 + Duration::from_millis(k as u64));
-            if k % 10 == 0 {
+            if k.is_multiple_of(10) {
                 worker.step();
             }
             COUNT.store(false, Ordering::SeqCst);

@@ -135,7 +135,7 @@ impl SelectionConfig {
 
     /// True when iteration `it` is an evaluation iteration.
     pub fn due(&self, it: u64) -> bool {
-        self.interval > 0 && it % self.interval == 0
+        self.interval > 0 && it.is_multiple_of(self.interval)
     }
 }
 

@@ -128,7 +128,7 @@ impl Ppo {
 
     fn obs_tensor(&self, obs: &[f32]) -> Result<Tensor, PpoError> {
         let d = self.model.num_obs;
-        if obs.len() % d != 0 {
+        if !obs.len().is_multiple_of(d) {
             return Err(PpoError::Shape {
                 what: "obs",
                 got: obs.len(),

@@ -134,7 +134,7 @@ impl TrainConfig {
         if self.num_steps_per_env == 0 {
             return bad("num_steps_per_env must be ≥ 1");
         }
-        if (self.num_envs * self.num_steps_per_env) % self.ppo.num_mini_batches != 0 {
+        if !(self.num_envs * self.num_steps_per_env).is_multiple_of(self.ppo.num_mini_batches) {
             return bad("num_envs × num_steps_per_env must be a multiple of ppo.num_mini_batches");
         }
         if !(self.max_minutes.is_finite() && self.max_minutes >= 0.0) {
