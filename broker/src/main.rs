@@ -2,7 +2,11 @@
 //!
 //! ```text
 //! broker --listen tcp/0.0.0.0:7447 [--config configs/zenoh/router-tcp.json5] [--lease-ms 3000]
+//!        [--store /var/lib/cpgrl/store]
 //! ```
+//! The router keeps every run's last `policy/final` and `policy/latest` and answers queries
+//! for them (`broker::store`), so a robot started after the learner exited gets the final
+//! weights; with `--store DIR` they are kept on disk and survive a router restart.
 //! With `--config`, the file is loaded first (unknown keys are errors) and `--listen`, if
 //! given, replaces its listen endpoints. The mode is forced to `router` and multicast
 //! scouting is always off. Logs go through `tracing` (`RUST_LOG`, default `info`). Exits
@@ -15,6 +19,7 @@ use clap::Parser;
 use tracing::info;
 
 use broker::session;
+use broker::store::{self, PolicyStore};
 
 #[derive(Debug, Parser)]
 #[command(name = "broker", about = "cpgrl zenoh router")]
@@ -29,28 +34,19 @@ struct Args {
     /// Link lease in ms (overrides the config file).
     #[arg(long)]
     lease_ms: Option<u64>,
+    /// Directory where the router keeps each run's last policy/final and policy/latest
+    /// (kept across restarts). Without it they are kept in memory only.
+    #[arg(long)]
+    store: Option<PathBuf>,
 }
 
 fn build_config(args: &Args) -> Result<zenoh::Config> {
-    let mut cfg = match &args.config {
-        Some(path) => {
-            let mut cfg = session::load_config(path)?;
-            cfg.insert_json5("mode", r#""router""#)
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            cfg.insert_json5("scouting/multicast/enabled", "false")
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            if !args.listen.is_empty() {
-                session::set_listen(&mut cfg, &args.listen)?;
-            }
-            cfg
-        }
-        None if args.listen.is_empty() => session::router_config(&["tcp/127.0.0.1:7447"])?,
-        None => session::router_config(&args.listen)?,
-    };
-    if let Some(ms) = args.lease_ms {
-        session::set_lease(&mut cfg, ms)?;
-    }
-    Ok(cfg)
+    Ok(session::router_config_from(
+        args.config.as_deref(),
+        &args.listen,
+        args.lease_ms,
+        None,
+    )?)
 }
 
 /// Handlers are installed before the router opens, so a signal that arrives while it starts
@@ -88,10 +84,21 @@ async fn main() -> Result<()> {
         .init();
     let args = Args::parse();
     let cfg = build_config(&args)?;
+    let store = std::sync::Arc::new(match &args.store {
+        Some(dir) => PolicyStore::open(dir)?,
+        None => PolicyStore::in_memory(),
+    });
     let mut signals = Signals::install()?;
     let listen = cfg.get_json("listen/endpoints").unwrap_or_default();
     let session = session::open(cfg).await.context("opening zenoh router")?;
-    info!(zid = %session.zid(), %listen, "broker router up");
+    let _store = store::serve(&session, store.clone())?;
+    info!(
+        zid = %session.zid(),
+        %listen,
+        store = %args.store.as_deref().map_or("memory".into(), |d| d.display().to_string()),
+        runs = ?store.runs(),
+        "broker router up"
+    );
     let why = signals.wait().await;
     info!(signal = why, "shutting down");
     session

@@ -151,6 +151,154 @@ pub fn parse_config(json5: &str) -> Result<Config, SessionError> {
     })
 }
 
+/// The config a cpgrl client (actor, learner, deploy) starts from: the zenoh JSON5 `file`
+/// when given (e.g. `configs/zenoh/client-tls.json5`: TLS, lease, retry, all in zenoh's own
+/// format), else [`client_config`]'s defaults. Then `connect`, when non-empty, replaces its
+/// endpoints, `lease_ms` its lease and `tls` its TLS identity ([`apply_tls_client`]). The
+/// mode is forced to `client` and multicast scouting off. Refused with the file or key
+/// named: an unreadable or invalid file, no endpoint at all, a TLS file that does not exist.
+pub fn client_config_from(
+    file: Option<&Path>,
+    connect: &[String],
+    lease_ms: Option<u64>,
+    tls: Option<&TlsFiles>,
+) -> Result<Config, SessionError> {
+    let mut cfg = match file {
+        Some(f) => load_as(f, "client", "connect/endpoints", connect)?,
+        None => client_config(connect)?,
+    };
+    if let Some(ms) = lease_ms {
+        set_lease(&mut cfg, ms)?;
+    }
+    if let Some(t) = tls {
+        apply_tls_client(&mut cfg, t)?;
+    }
+    let endpoints = cfg.get_json("connect/endpoints").unwrap_or_default();
+    let list: Vec<String> = serde_json::from_str(&endpoints).unwrap_or_default();
+    if let Some(ep) = list.iter().find(|e| e.starts_with("tls/")) {
+        let ca = cfg
+            .get_json("transport/link/tls/root_ca_certificate")
+            .ok()
+            .and_then(|j| serde_json::from_str::<Option<String>>(&j).ok().flatten());
+        if ca.is_none() {
+            return Err(SessionError::Config {
+                key: "transport/link/tls".into(),
+                msg: format!(
+                    "endpoint {ep} needs a TLS identity: give --tls-ca, --tls-cert and \
+                     --tls-key, or a --zenoh-config that names them"
+                ),
+            });
+        }
+    }
+    if list.is_empty() {
+        return Err(SessionError::Config {
+            key: "connect/endpoints".into(),
+            msg: format!(
+                "no router endpoint{}: give --connect (e.g. tcp/127.0.0.1:7447)",
+                file.map_or(String::new(), |f| format!(" in {}", f.display()))
+            ),
+        });
+    }
+    check_tls_paths(&cfg, file)?;
+    Ok(cfg)
+}
+
+/// Router counterpart of [`client_config_from`]: `file` or [`router_config`]'s defaults
+/// (listening on tcp/127.0.0.1:7447 when `listen` is empty too), `listen` replacing its
+/// endpoints, the lease, a TLS listener (mTLS) from `tls`. The mode is forced to `router`
+/// and multicast scouting off.
+pub fn router_config_from(
+    file: Option<&Path>,
+    listen: &[String],
+    lease_ms: Option<u64>,
+    tls: Option<&TlsFiles>,
+) -> Result<Config, SessionError> {
+    let mut cfg = match file {
+        Some(f) => load_as(f, "router", "listen/endpoints", listen)?,
+        None if listen.is_empty() => router_config(&["tcp/127.0.0.1:7447"])?,
+        None => router_config(listen)?,
+    };
+    if let Some(ms) = lease_ms {
+        set_lease(&mut cfg, ms)?;
+    }
+    if let Some(t) = tls {
+        apply_tls_listener(&mut cfg, t, true)?;
+    }
+    check_tls_paths(&cfg, file)?;
+    Ok(cfg)
+}
+
+/// `file` loaded (unknown keys are errors) in `mode` with multicast scouting off, and
+/// `endpoints`, when non-empty, replacing its `key` (`connect/endpoints` or
+/// `listen/endpoints`).
+fn load_as(
+    file: &Path,
+    mode: &str,
+    key: &str,
+    endpoints: &[String],
+) -> Result<Config, SessionError> {
+    let mut c = load_config(file)?;
+    set(&mut c, "mode", &Value::from(mode).to_string())?;
+    set(&mut c, "scouting/multicast/enabled", "false")?;
+    if !endpoints.is_empty() {
+        set(&mut c, key, &json_list(endpoints))?;
+    }
+    Ok(c)
+}
+
+/// Every certificate / key path the config names exists (zenoh would otherwise retry or
+/// fail later with a message that does not name the file).
+fn check_tls_paths(cfg: &Config, file: Option<&Path>) -> Result<(), SessionError> {
+    for k in [
+        "root_ca_certificate",
+        "listen_certificate",
+        "listen_private_key",
+        "connect_certificate",
+        "connect_private_key",
+    ] {
+        let key = format!("transport/link/tls/{k}");
+        let Some(path) = cfg
+            .get_json(&key)
+            .ok()
+            .and_then(|j| serde_json::from_str::<Option<String>>(&j).ok().flatten())
+        else {
+            continue;
+        };
+        if !Path::new(&path).is_file() {
+            return Err(SessionError::Config {
+                key,
+                msg: format!(
+                    "{path}: no such file{}",
+                    file.map_or(String::new(), |f| format!(" (named in {})", f.display()))
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Where a cluster keeps its TLS files: the CA certificate and a directory with
+/// `<role>.pem` / `<role>.key` per role (`router`, `learner`, `actor-<id>`,
+/// `deploy-<robot id>`, `operator`), the role being the certificate's CN (the ACL subject).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TlsLayout {
+    /// CA certificate.
+    pub ca: PathBuf,
+    /// Directory of the role certificates and keys.
+    pub dir: PathBuf,
+}
+
+impl TlsLayout {
+    /// The files of one role.
+    pub fn files(&self, role: &str) -> TlsFiles {
+        TlsFiles {
+            root_ca: self.ca.clone(),
+            cert: self.dir.join(format!("{role}.pem")),
+            key: self.dir.join(format!("{role}.key")),
+        }
+    }
+}
+
 /// PEM files for one TLS identity.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TlsFiles {
@@ -234,8 +382,10 @@ pub fn apply_tls_client(cfg: &mut Config, files: &TlsFiles) -> Result<(), Sessio
 ///   queryable + reply `policy/latest`, `spec`; liveliness subscribe/query `alive/**`.
 /// - **actor k**: put `traj/k`, `metrics`; liveliness token `alive/actor/k/*`; subscribe
 ///   `policy/v/*`, `spec`, `credit/k`; query `policy/latest`, `spec`.
-/// - **deploy r**: subscribe `policy/final`, `robot/r/cmd`. Nothing else.
+/// - **deploy r**: subscribe `policy/final`, `robot/r/cmd`; query `policy/final` (answered
+///   by the router's store, [`crate::store`]). Nothing else.
 /// - **operator**: put `robot/*/cmd`.
+/// - The router's own session (the policy store) is not a transport and is not filtered.
 /// - **egress** (router → any node): everything under `cpgrl/**`. What reaches a node is
 ///   already limited by the declarations and queries it was allowed to make at ingress.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -376,8 +526,14 @@ impl AclSpec {
                 &["declare_subscriber"],
                 vec![k("policy/final"), k(&format!("robot/{robot}/cmd"))],
             ));
+            rules.push(rule(
+                format!("{s}-query"),
+                "ingress",
+                &["query"],
+                vec![k("policy/final")],
+            ));
             subjects.push(subject(s.clone(), cn));
-            policies.push(json!({"id": s.clone(), "rules": [format!("{s}-sub")], "subjects": [s]}));
+            policies.push(json!({"id": s.clone(), "rules": [format!("{s}-sub"), format!("{s}-query")], "subjects": [s]}));
         }
         if !self.operators.is_empty() {
             for cn in &self.operators {
@@ -402,6 +558,51 @@ impl AclSpec {
             "policies": policies,
         }))
     }
+}
+
+/// The secured router's config file: `header` (comment lines, `// ` added), then the base
+/// config text `base` (e.g. `configs/zenoh/router-tls.json5`; its leading comment block is
+/// dropped, the comments inside kept) with this spec's
+/// `access_control` block added before its closing brace, one rule / subject / policy per
+/// line. The same inputs give the same bytes, so a test can hold the shipped file to it.
+pub fn render_router_config(
+    spec: &AclSpec,
+    base: &str,
+    header: &[&str],
+) -> Result<String, SessionError> {
+    let acl = spec.to_json()?;
+    // The base's own leading comment describes the base; `header` describes the result.
+    let body = base
+        .trim_start()
+        .lines()
+        .skip_while(|l| l.trim_start().starts_with("//"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let body = body.trim_end();
+    let Some(open_end) = body.strip_suffix('}') else {
+        return Err(SessionError::Acl(
+            "the base config does not end with its closing brace".into(),
+        ));
+    };
+    let mut out = String::new();
+    for h in header {
+        out += format!("// {h}").trim_end();
+        out.push('\n');
+    }
+    out += open_end.trim_end();
+    out += "\n  access_control: {\n";
+    for k in ["enabled", "default_permission"] {
+        out += &format!("    {k}: {},\n", acl[k]);
+    }
+    for k in ["rules", "subjects", "policies"] {
+        out += &format!("    {k}: [\n");
+        for item in acl[k].as_array().into_iter().flatten() {
+            out += &format!("      {item},\n");
+        }
+        out += "    ],\n";
+    }
+    out += "  },\n}\n";
+    Ok(out)
 }
 
 /// Install `spec` as the config's `access_control`.
@@ -566,6 +767,46 @@ mod tests {
         assert_eq!(c.get_json("transport/link/tx/lease").unwrap(), "3000");
         assert_eq!(c.get_json("transport/unicast/lowlatency").unwrap(), "false");
         assert!(client_config(&["not an endpoint"]).is_err());
+    }
+
+    #[test]
+    fn client_config_from_names_what_is_wrong() {
+        let dir = std::env::temp_dir().join(format!("cpgrl-session-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let msg = |r: Result<Config, SessionError>| r.err().map(|e| e.to_string()).unwrap();
+        let missing = dir.join("missing.json5");
+        assert!(msg(client_config_from(Some(&missing), &[], None, None)).contains("missing.json5"));
+        let garbled = dir.join("garbled.json5");
+        std::fs::write(&garbled, "{ mode: ").unwrap();
+        assert!(msg(client_config_from(Some(&garbled), &[], None, None)).contains("garbled.json5"));
+        let empty = dir.join("empty.json5");
+        std::fs::write(&empty, "{}").unwrap();
+        assert!(
+            msg(client_config_from(Some(&empty), &[], None, None)).contains("no router endpoint")
+        );
+        let tls = ["tls/127.0.0.1:7447".to_string()];
+        assert!(msg(client_config_from(None, &tls, None, None)).contains("needs a TLS identity"));
+        let files = TlsFiles {
+            root_ca: dir.join("nope-ca.pem"),
+            cert: dir.join("c.pem"),
+            key: dir.join("c.key"),
+        };
+        assert!(msg(client_config_from(None, &tls, None, Some(&files))).contains("nope-ca.pem"));
+        // a file's endpoints are used unless --connect replaces them; the lease is applied
+        std::fs::write(&empty, r#"{ connect: { endpoints: ["tcp/127.0.0.1:1"] } }"#).unwrap();
+        let c = client_config_from(Some(&empty), &[], Some(1234), None).unwrap();
+        assert!(c
+            .get_json("connect/endpoints")
+            .unwrap()
+            .contains("127.0.0.1:1"));
+        assert_eq!(c.get_json("mode").unwrap(), r#""client""#);
+        assert_eq!(c.get_json("transport/link/tx/lease").unwrap(), "1234");
+        let c = client_config_from(Some(&empty), &["tcp/127.0.0.1:2".into()], None, None).unwrap();
+        assert!(c
+            .get_json("connect/endpoints")
+            .unwrap()
+            .contains("127.0.0.1:2"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -1,13 +1,19 @@
-//! The JSON5 files in `configs/zenoh/` load with the pinned zenoh, the TLS+ACL file's
-//! `access_control` equals what [`AclSpec`] generates, and — with runtime-generated
-//! certificates — the ACL does what it promises on a live TLS router on 127.0.0.1.
+//! The JSON5 files in `configs/zenoh/` load with the pinned zenoh, the TLS+ACL file is
+//! secured (mTLS, TLS only, default deny) and — with runtime-generated certificates — the ACL
+//! does what it promises on a live TLS router on 127.0.0.1, the router's policy store
+//! included. (That the file's ACL equals the one generated from `cluster.toml` is checked by
+//! the end-to-end tests, which can read the cluster file.)
 
 use crate::common;
 
 use std::time::Duration;
 
+use std::sync::Arc;
+
 use broker::keys::RunKeys;
+use broker::msg::{Codec, Limits, Outbox, Policy};
 use broker::session::{self, AclSpec};
+use broker::store::{self, PolicyStore, Slot};
 use common::*;
 use serde_json::Value;
 use zenoh::Session;
@@ -63,14 +69,23 @@ fn unknown_keys_are_errors() {
 }
 
 #[test]
-fn tls_acl_file_matches_the_generated_acl() {
+fn tls_acl_file_is_secured_and_renders_from_its_base() {
     let file =
         session::load_config(repo_root().join("configs/zenoh/router-tls-acl.json5")).unwrap();
-    let mut generated = session::router_config(&["tls/127.0.0.1:7447"]).unwrap();
-    session::apply_acl(&mut generated, &AclSpec::conventional(&[0, 1], &["a1-0"])).unwrap();
     let a: Value = serde_json::from_str(&file.get_json("access_control").unwrap()).unwrap();
-    let b: Value = serde_json::from_str(&generated.get_json("access_control").unwrap()).unwrap();
-    assert_eq!(a, b, "configs/zenoh/router-tls-acl.json5 drifted from AclSpec::conventional(&[0, 1], &[\"a1-0\"])");
+    assert_eq!(a["enabled"], true);
+    assert_eq!(a["default_permission"], "deny");
+    // The renderer's output is a config zenoh loads, with exactly the spec's ACL.
+    let spec = AclSpec::conventional(&[0, 1, 2], &["a1"]);
+    let base = std::fs::read_to_string(repo_root().join("configs/zenoh/router-tls.json5")).unwrap();
+    let text = session::render_router_config(&spec, &base, &["header"]).unwrap();
+    let rendered = session::parse_config(&text).unwrap();
+    let b: Value = serde_json::from_str(&rendered.get_json("access_control").unwrap()).unwrap();
+    let mut direct = session::router_config(&["tls/127.0.0.1:7447"]).unwrap();
+    session::apply_acl(&mut direct, &spec).unwrap();
+    let c: Value = serde_json::from_str(&direct.get_json("access_control").unwrap()).unwrap();
+    assert_eq!(b, c);
+    assert!(session::render_router_config(&spec, "{ mode: \"router\"", &[]).is_err());
     assert_eq!(
         file.get_json("transport/link/tls/enable_mtls").unwrap(),
         "true"
@@ -112,14 +127,29 @@ async fn router_tcp_file_opens_a_working_router() {
 /// A router from the shipped `router-tls-acl.json5` listening on a free 127.0.0.1 TLS
 /// port with `pki`'s "router" certificate (client certificates required): its endpoint
 /// and session.
-async fn tls_acl_router(pki: &TestPki) -> (String, Session) {
+async fn tls_acl_router(pki: &TestPki) -> (String, Session, Arc<PolicyStore>, store::StoreHandles) {
     let port = free_port();
     let ep = format!("tls/127.0.0.1:{port}");
     let mut cfg =
         session::load_config(repo_root().join("configs/zenoh/router-tls-acl.json5")).unwrap();
     session::set_listen(&mut cfg, &[&ep]).unwrap();
     session::apply_tls_listener(&mut cfg, &pki.files("router"), true).unwrap();
-    (ep, session::open(cfg).await.unwrap())
+    let router = session::open(cfg).await.unwrap();
+    let store = Arc::new(PolicyStore::in_memory());
+    let handles = store::serve(&router, store.clone()).unwrap();
+    (ep, router, store, handles)
+}
+
+/// The `Ok` replies to a query of `key` from `from`.
+async fn query_ok(from: &Session, key: &str) -> Vec<Vec<u8>> {
+    let replies = from.get(key).timeout(Duration::from_secs(2)).await.unwrap();
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv_async().await {
+        if let Ok(s) = r.result() {
+            out.push(s.payload().to_bytes().to_vec());
+        }
+    }
+    out
 }
 
 /// Receive within `ms`, or `None`.
@@ -188,7 +218,7 @@ async fn tls_acl_router_enforces_who_may_put_and_subscribe() {
         "learner",
         "actor-0",
         "actor-1",
-        "deploy-a1-0",
+        "deploy-a1",
         "stranger",
     ]) {
         Ok(p) => p,
@@ -199,7 +229,7 @@ async fn tls_acl_router_enforces_who_may_put_and_subscribe() {
     };
     init_log();
     within(60, async {
-        let (ep, _router) = tls_acl_router(&pki).await;
+        let (ep, _router, store, _store_handles) = tls_acl_router(&pki).await;
         let open_as = |cn: &str| {
             let mut c = session::client_config(&[&ep]).unwrap();
             session::apply_tls_client(&mut c, &pki.files(cn)).unwrap();
@@ -208,7 +238,7 @@ async fn tls_acl_router_enforces_who_may_put_and_subscribe() {
         let learner = open_as("learner").await;
         let actor0 = open_as("actor-0").await;
         let actor1 = open_as("actor-1").await;
-        let deploy = open_as("deploy-a1-0").await;
+        let deploy = open_as("deploy-a1").await;
         let stranger = open_as("stranger").await; // valid cert, no policy: may do nothing
         let keys = RunKeys::new("acl-run").unwrap();
 
@@ -242,6 +272,33 @@ async fn tls_acl_router_enforces_who_may_put_and_subscribe() {
             "deploy must not see trajectories"
         );
 
+        // The router's store keeps a decodable final policy: the robot's query gets it, a
+        // stranger's and an actor's do not (their query is refused at ingress).
+        let msg = Outbox::new(Codec::new("acl-run", Limits::default()), 0, 1)
+            .encode_to_vec(
+                7,
+                &Policy {
+                    signature: [3; 64],
+                    signer_key_id: [4; 32],
+                    action_std: vec![],
+                    file: vec![5; 64],
+                },
+            )
+            .unwrap();
+        within(10, async {
+            while store.get("acl-run", Slot::Final).map(|s| s.bytes) != Some(msg.clone()) {
+                learner.put(keys.policy_final(), msg.clone()).await.unwrap();
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        })
+        .await;
+        assert_eq!(
+            query_ok(&deploy, &keys.policy_final()).await,
+            vec![msg.clone()]
+        );
+        assert!(query_ok(&stranger, &keys.policy_final()).await.is_empty());
+        assert!(query_ok(&actor0, &keys.policy_final()).await.is_empty());
+
         // A stranger's subscription to the policy is refused too.
         let stranger_sub = stranger
             .declare_subscriber(keys.policy_versions())
@@ -268,7 +325,7 @@ async fn tls_router_refuses_a_client_without_a_trusted_certificate() {
         return;
     };
     within(30, async {
-        let (ep, _router) = tls_acl_router(&pki).await;
+        let (ep, _router, _store, _handles) = tls_acl_router(&pki).await;
         // "learner" cert signed by a different CA: the mTLS handshake must fail. The client
         // gives up after 2 s here (zenoh's open blocks its thread, so a tokio timeout around
         // an open that retries forever could never fire).

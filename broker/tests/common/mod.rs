@@ -67,34 +67,9 @@ pub fn scratch_dir(tag: &str) -> PathBuf {
     d
 }
 
-/// The `openssl req` arguments for a new P-256 key, unencrypted.
-const EC_KEY: [&str; 5] = [
-    "-newkey",
-    "ec",
-    "-pkeyopt",
-    "ec_paramgen_curve:prime256v1",
-    "-nodes",
-];
-
-fn openssl(dir: &Path, args: &[&str]) -> Result<(), String> {
-    let out = Command::new("openssl")
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .map_err(|e| format!("openssl not runnable: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "openssl {args:?} failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        ))
-    }
-}
-
 /// A throwaway CA plus one P-256 certificate per common name (SAN IP:127.0.0.1, DNS:localhost,
-/// serverAuth + clientAuth), generated with the `openssl` CLI in a temp dir.
-/// `Err` (with a reason) when openssl is unavailable.
+/// serverAuth + clientAuth), made in a temp dir by `configs/cluster/make-certs.sh` (the
+/// script users run for their cluster). `Err` (with a reason) when openssl is unavailable.
 pub struct TestPki {
     pub dir: PathBuf,
 }
@@ -102,70 +77,18 @@ pub struct TestPki {
 impl TestPki {
     pub fn generate(cns: &[&str]) -> Result<TestPki, String> {
         let dir = scratch_dir("pki");
-        openssl(
-            &dir,
-            &[
-                &["req", "-x509"][..],
-                &EC_KEY,
-                &[
-                    "-keyout",
-                    "ca.key",
-                    "-out",
-                    "ca.pem",
-                    "-days",
-                    "2",
-                    "-subj",
-                    "/CN=cpgrl-test-ca",
-                    "-addext",
-                    "basicConstraints=critical,CA:TRUE",
-                    "-addext",
-                    "keyUsage=critical,keyCertSign,cRLSign",
-                ][..],
-            ]
-            .concat(),
-        )?;
-        std::fs::write(
-            dir.join("leaf.ext"),
-            "basicConstraints=CA:FALSE\nkeyUsage=critical,digitalSignature\n\
-             extendedKeyUsage=serverAuth,clientAuth\nsubjectAltName=IP:127.0.0.1,DNS:localhost\n",
-        )
-        .map_err(|e| e.to_string())?;
-        for cn in cns {
-            let (key, csr, pem) = (
-                format!("{cn}.key"),
-                format!("{cn}.csr"),
-                format!("{cn}.pem"),
-            );
-            let subj = format!("/CN={cn}");
-            openssl(
-                &dir,
-                &[
-                    &["req"][..],
-                    &EC_KEY,
-                    &["-keyout", &key, "-out", &csr, "-subj", &subj],
-                ]
-                .concat(),
-            )?;
-            openssl(
-                &dir,
-                &[
-                    "x509",
-                    "-req",
-                    "-in",
-                    &csr,
-                    "-CA",
-                    "ca.pem",
-                    "-CAkey",
-                    "ca.key",
-                    "-CAcreateserial",
-                    "-out",
-                    &pem,
-                    "-days",
-                    "2",
-                    "-extfile",
-                    "leaf.ext",
-                ],
-            )?;
+        let out = Command::new("sh")
+            .arg(repo_root().join("configs/cluster/make-certs.sh"))
+            .args(["--days", "2"])
+            .arg(&dir)
+            .args(cns)
+            .output()
+            .map_err(|e| format!("sh not runnable: {e}"))?;
+        if !out.status.success() {
+            return Err(format!(
+                "make-certs.sh failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            ));
         }
         Ok(TestPki { dir })
     }
