@@ -2,9 +2,12 @@
 //!
 //! ```text
 //! actor --connect tcp/127.0.0.1:7447 --run <run_id> --id <u32> [--envs N] [--threads T]
-//!       [--seed S] [--lease-ms 3000] [--tls-ca ca.pem --tls-cert c.pem --tls-key k.pem]
+//!       [--seed S] [--lease-ms 3000] [--zenoh-config client.json5]
+//!       [--tls-ca ca.pem --tls-cert c.pem --tls-key k.pem]
 //!       [--trust-key <hex public key>]… [--max-chunks K]
 //! ```
+//! `--zenoh-config` is a zenoh JSON5 client config (e.g. `configs/zenoh/client-tls.json5`);
+//! `--connect` and the TLS flags, when given, replace its endpoints and certificate paths.
 //! Needs no config file: the environment comes from the learner's run spec. Retries forever
 //! while the router or the learner is away. Exits cleanly on SIGINT / SIGTERM.
 
@@ -22,9 +25,13 @@ use std::path::PathBuf;
     about = "cpgrl actor: streams rollouts to the learner over zenoh"
 )]
 struct Cli {
-    /// Router endpoint(s), e.g. tcp/127.0.0.1:7447 (repeatable).
-    #[arg(long, required = true)]
+    /// Router endpoint(s), e.g. tcp/127.0.0.1:7447 (repeatable; default: the zenoh config
+    /// file's).
+    #[arg(long, required_unless_present = "zenoh_config")]
     connect: Vec<String>,
+    /// zenoh JSON5 client config file (TLS, lease, retry; e.g. configs/zenoh/client-tls.json5).
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
     /// Run id.
     #[arg(long)]
     run: String,
@@ -43,15 +50,8 @@ struct Cli {
     /// zenoh link lease (ms).
     #[arg(long, default_value_t = broker::session::DEFAULT_LEASE_MS)]
     lease_ms: u64,
-    /// TLS CA certificate (with --tls-cert and --tls-key: connect over mTLS).
-    #[arg(long, requires_all = ["tls_cert", "tls_key"])]
-    tls_ca: Option<PathBuf>,
-    /// TLS client certificate.
-    #[arg(long)]
-    tls_cert: Option<PathBuf>,
-    /// TLS client key.
-    #[arg(long)]
-    tls_key: Option<PathBuf>,
+    #[command(flatten)]
+    tls: broker::cli::TlsArgs,
     /// Trusted policy-signing public key (hex; repeatable). Without any, unsigned policies
     /// are accepted.
     #[arg(long)]
@@ -71,10 +71,7 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let tls = match (cli.tls_ca, cli.tls_cert, cli.tls_key) {
-        (Some(root_ca), Some(cert), Some(key)) => Some(broker::TlsFiles { root_ca, cert, key }),
-        _ => None,
-    };
+    let tls = cli.tls.files();
     let trusted_keys = cli
         .trust_key
         .iter()
@@ -83,6 +80,7 @@ fn main() -> Result<()> {
         .context("--trust-key")?;
     let args = WorkerArgs {
         connect: cli.connect,
+        zenoh_config: cli.zenoh_config,
         run: cli.run,
         id: cli.id,
         envs: cli.envs,

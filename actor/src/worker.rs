@@ -85,8 +85,10 @@ fn zerr(e: zenoh::Error) -> WorkerError {
 /// How to run one actor.
 #[derive(Debug, Clone)]
 pub struct WorkerArgs {
-    /// Router endpoints.
+    /// Router endpoints (empty: the zenoh config file's).
     pub connect: Vec<String>,
+    /// zenoh JSON5 client config file the session starts from.
+    pub zenoh_config: Option<std::path::PathBuf>,
     /// Run id.
     pub run: String,
     /// Actor id.
@@ -296,11 +298,12 @@ pub fn run(args: &WorkerArgs, stop: Arc<AtomicBool>) -> Result<WorkerStats, Work
         .worker_threads(1)
         .enable_all()
         .build()?;
-    let mut cfg = session::client_config(&args.connect)?;
-    session::set_lease(&mut cfg, args.lease_ms)?;
-    if let Some(tls) = &args.tls {
-        session::apply_tls_client(&mut cfg, tls)?;
-    }
+    let cfg = session::client_config_from(
+        args.zenoh_config.as_deref(),
+        &args.connect,
+        Some(args.lease_ms),
+        args.tls.as_ref(),
+    )?;
     tracing::info!(id = args.id, incarnation = format!("{incarnation:016x}"), connect = ?args.connect, "actor connecting");
     let session = zenoh::open(cfg).wait().map_err(zerr)?;
     let _token = rt.block_on(session::declare_alive(

@@ -9,7 +9,10 @@
 //! `--insecure-no-signature` skips the signature for rehearsals (logged loudly).
 //!
 //! Over zenoh: `deploy run --zenoh tcp/<router>:7447 --run <run_id> --trusted-key <key>
-//! [--policy-version final|latest|N] [--robot-id a1] …` subscribes the run's signed policy
+//! [--policy-version final|latest|N] [--robot-id a1] [--zenoh-config client.json5]
+//! [--tls-ca ca.pem --tls-cert deploy-a1.pem --tls-key deploy-a1.key] …` subscribes the run's
+//! signed policy (and asks the router's policy store for it, so a robot started after
+//! training ended gets it; a run the store has never seen is an error)
 //! (`deploy::net`; without `--policy` it waits for the first verified one before it sends
 //! anything) and the command key `cpgrl/<run>/robot/<robot_id>/cmd` (velocity, h, g_c,
 //! stop → damping), next to stdin. Policies that arrive later are installed only in
@@ -114,13 +117,20 @@ enum Cmd {
 struct RunArgs {
     /// Policy file (with `--zenoh`: the policy to start with; newer verified policies from
     /// zenoh replace it when the FSM allows).
-    #[arg(long, required_unless_present = "zenoh")]
+    #[arg(long, required_unless_present_any = ["zenoh", "zenoh_config"])]
     policy: Option<PathBuf>,
     /// zenoh router endpoint(s) to connect to (e.g. `tcp/192.168.123.1:7447`).
     #[arg(long)]
     zenoh: Vec<String>,
+    /// zenoh JSON5 client config file (e.g. configs/zenoh/client-tls.json5); `--zenoh` and
+    /// the TLS flags replace its endpoints and certificate paths.
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+    /// mTLS identity (CN `deploy-<robot id>` for the router's ACL).
+    #[command(flatten)]
+    tls: broker::cli::TlsArgs,
     /// Run id (key namespace `cpgrl/<run>/…`).
-    #[arg(long, requires = "zenoh")]
+    #[arg(long)]
     run: Option<String>,
     /// Robot id: commands come on `cpgrl/<run>/robot/<robot_id>/cmd`.
     #[arg(long, default_value = "a1")]
@@ -197,6 +207,8 @@ struct InspectLine<'a> {
     obs_dim: usize,
     layers: usize,
     trained_env_steps: u64,
+    #[serde(rename = "final")]
+    final_policy: bool,
     sha256: &'a str,
     observation: String,
     action: [f32; 12],
@@ -253,8 +265,8 @@ fn first_policy(link: &RobotLink, wait: Option<f64>, log: Option<&RunLog>) -> Re
                 if let Some(d) = deadline {
                     anyhow::ensure!(
                         std::time::Instant::now() < d,
-                        "no verified policy within --policy-wait {:?} s",
-                        wait
+                        "no verified policy within --policy-wait {} s",
+                        wait.unwrap_or_default()
                     );
                 }
                 continue;
@@ -357,7 +369,8 @@ fn run(a: RunArgs) -> Result<()> {
         None => None,
     };
     install_sigint();
-    let (link, zenoh_cmds) = if a.zenoh.is_empty() {
+    let (link, zenoh_cmds) = if a.zenoh.is_empty() && a.zenoh_config.is_none() {
+        anyhow::ensure!(a.run.is_none(), "--run needs --zenoh or --zenoh-config");
         (None, None)
     } else {
         let run_id = a.run.clone().context("--zenoh needs --run <run_id>")?;
@@ -370,8 +383,11 @@ fn run(a: RunArgs) -> Result<()> {
             !trusted.is_empty(),
             "--zenoh needs at least one --trusted-key"
         );
+        let tls = a.tls.files();
         let (link, cmds) = RobotLink::open(&LinkConfig {
             connect: a.zenoh.clone(),
+            zenoh_config: a.zenoh_config.clone(),
+            tls,
             run_id,
             robot_id: a.robot_id.clone(),
             select: a.policy_version,
@@ -379,7 +395,11 @@ fn run(a: RunArgs) -> Result<()> {
             lease_ms: a.lease_ms,
             command_queue: a.command_queue,
         })?;
-        link.fetch_existing(std::time::Duration::from_secs(2));
+        if a.policy.is_none() {
+            link.fetch_existing_checked(std::time::Duration::from_secs(2))?;
+        } else {
+            link.fetch_existing(std::time::Duration::from_secs(2));
+        }
         (Some(link), Some(cmds))
     };
     let policy = match (&a.policy, &link) {
@@ -398,6 +418,13 @@ fn run(a: RunArgs) -> Result<()> {
         (None, Some(link)) => first_policy(link, a.policy_wait, log.as_ref())?,
         (None, None) => anyhow::bail!("give --policy or --zenoh"),
     };
+    let policy_final = policy.meta.is_final();
+    if !policy_final {
+        tracing::warn!(
+            version = policy.meta.policy_version,
+            "this policy was written by an interrupted training run (\"final\": false)"
+        );
+    }
     let mut cfg = RuntimeConfig {
         autostart: a.autostart,
         max_seconds: a.seconds,
@@ -464,6 +491,7 @@ fn run(a: RunArgs) -> Result<()> {
             "log_messages": summary.map(|s| s.messages),
             "log_dropped": report.log_dropped,
             "policy_version": report.policy_version,
+            "policy_final": policy_final,
             "policy_loads": report.policy_loads,
             "zenoh": zenoh,
         })
@@ -530,6 +558,7 @@ fn main() -> Result<()> {
                 obs_dim: d,
                 layers: p.layers.len(),
                 trained_env_steps: p.meta.trained_env_steps,
+                final_policy: p.meta.is_final(),
                 sha256: &p.meta.sha256_of_tensors,
                 observation: terms.join(" "),
                 action: a,

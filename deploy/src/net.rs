@@ -18,8 +18,11 @@
 //!   [`crate::command::robot_commands`] (full: dropped and counted), which the 1 kHz thread
 //!   polls as a [`crate::command::CommandSource`] — it never blocks on zenoh.
 //!
-//! The session is a zenoh client of the run's router (`broker::session::client_config`:
-//! retry forever, multicast scouting off).
+//! The session is a zenoh client of the run's router
+//! (`broker::session::client_config_from`: the `--zenoh-config` file or the defaults — retry
+//! forever, multicast scouting off — and the TLS identity). The router's policy store
+//! (`broker::store`) answers the start-up query with the run's stored `policy/final`, or
+//! says the run is unknown ([`LinkError::UnknownRun`]) or not finished yet.
 
 use crate::command::{robot_commands, RobotCommandCounters, RobotCommands};
 use crate::policy::PolicyFile;
@@ -77,6 +80,9 @@ pub enum LinkError {
     /// No trusted key: every policy would be refused.
     #[error("no trusted key given: every policy would be refused")]
     NoTrustedKey,
+    /// The router's policy store has never seen the run.
+    #[error("{0}")]
+    UnknownRun(String),
 }
 
 fn zerr(e: zenoh::Error) -> LinkError {
@@ -200,8 +206,12 @@ pub fn check_policy_sample(
 /// Link settings.
 #[derive(Debug, Clone)]
 pub struct LinkConfig {
-    /// Router endpoints (`tcp/host:port`).
+    /// Router endpoints (`tcp/host:port`; empty: the zenoh config file's).
     pub connect: Vec<String>,
+    /// zenoh JSON5 client config file.
+    pub zenoh_config: Option<std::path::PathBuf>,
+    /// TLS client identity (mTLS; CN `deploy-<robot id>` for the router's ACL).
+    pub tls: Option<broker::TlsFiles>,
     /// Run id.
     pub run_id: String,
     /// Robot id (command key).
@@ -246,8 +256,12 @@ impl RobotLink {
         let keys = RunKeys::new(&cfg.run_id)?;
         let cmd_key = keys.robot_cmd(&cfg.robot_id)?;
         let codec = Codec::new(&cfg.run_id, Limits::default());
-        let mut zc = session::client_config(&cfg.connect)?;
-        session::set_lease(&mut zc, cfg.lease_ms)?;
+        let zc = session::client_config_from(
+            cfg.zenoh_config.as_deref(),
+            &cfg.connect,
+            Some(cfg.lease_ms),
+            cfg.tls.as_ref(),
+        )?;
         info!(connect = ?cfg.connect, run = %cfg.run_id, robot = %cfg.robot_id, "robot connecting to zenoh");
         let session = zenoh::open(zc).wait().map_err(zerr)?;
 
@@ -358,27 +372,58 @@ impl RobotLink {
     }
 
     /// Ask once for a policy published before the robot connected: `policy/final` (answered
-    /// by a storage or queryable, if any) or the learner's `policy/latest`. Replies go
-    /// through the same checks as samples. Returns the number of replies.
+    /// by the router's policy store) or `policy/latest` (the store or the learner). Replies
+    /// go through the same checks as samples. Returns the number of replies.
     pub fn fetch_existing(&self, timeout: Duration) -> usize {
+        self.fetch(timeout).0
+    }
+
+    /// [`fetch_existing`](Self::fetch_existing), refusing a run the router's store has never
+    /// seen ([`LinkError::UnknownRun`]). A run that is known but not finished only logs the
+    /// store's answer: the final policy arrives on the subscription when training ends.
+    pub fn fetch_existing_checked(&self, timeout: Duration) -> Result<usize, LinkError> {
+        let (n, errors) = self.fetch(timeout);
+        if n == 0 {
+            if let Some(e) = errors
+                .iter()
+                .find(|e| e.starts_with(broker::store::UNKNOWN_RUN))
+            {
+                return Err(LinkError::UnknownRun(format!(
+                    "--run {}: {e}",
+                    self.keys.run_id()
+                )));
+            }
+            for e in &errors {
+                info!(store = %e, "waiting for the policy");
+            }
+        }
+        Ok(n)
+    }
+
+    /// The replies handled and the error replies' texts.
+    fn fetch(&self, timeout: Duration) -> (usize, Vec<String>) {
         let key = match self.select {
             PolicySelect::Final => self.keys.policy_final(),
             PolicySelect::Latest | PolicySelect::Version(_) => self.keys.policy_latest(),
         };
-        let mut n = 0;
+        let (mut n, mut errors) = (0, Vec::new());
         match self.session.get(key.clone()).timeout(timeout).wait() {
             Ok(replies) => {
                 while let Ok(reply) = replies.recv() {
-                    if let Ok(s) = reply.result() {
-                        n += 1;
-                        (self.on_policy)(s.key_expr().as_str(), &s.payload().to_bytes());
+                    match reply.result() {
+                        Ok(s) => {
+                            n += 1;
+                            (self.on_policy)(s.key_expr().as_str(), &s.payload().to_bytes());
+                        }
+                        Err(e) => errors
+                            .push(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
                     }
                 }
             }
             Err(e) => warn!(%key, error = %e, "policy query failed"),
         }
-        debug!(%key, replies = n, "policy query done");
-        n
+        debug!(%key, replies = n, errors = ?errors, "policy query done");
+        (n, errors)
     }
 
     /// The next policy event (arrival order), waiting up to `timeout`.

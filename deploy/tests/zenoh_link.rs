@@ -155,6 +155,8 @@ fn live_policy_and_command_keys() {
 
     let cfg = LinkConfig {
         connect: vec![ep.clone()],
+        zenoh_config: None,
+        tls: None,
         run_id: RUN.into(),
         robot_id: "a1".into(),
         select: PolicySelect::Version(5),

@@ -1,5 +1,5 @@
 //! `configs/cluster/cluster.toml`: one file describing a multi-machine run — router
-//! endpoints, run id, learner host, actor hosts with counts and seeds, checkpoints, the
+//! endpoints, run id, learner host, actor hosts with counts, robots, checkpoints, the
 //! protocol numbers (lag bound, credit window, lease) and TLS / signing paths. Unknown keys are
 //! refused. `learner serve --cluster <file>` reads it; the systemd units, the Slurm script and
 //! the Kubernetes manifests under `configs/cluster/` are checked against it by the tests.
@@ -67,8 +67,14 @@ pub struct ActorHost {
     pub envs: usize,
     /// Threads per actor.
     pub threads: usize,
-    /// Seed of the first actor (actor k: `seed + k`).
-    pub seed: u64,
+}
+
+/// The robots that take the run's final policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeploySection {
+    /// Robot ids (`deploy run --robot-id`); each gets the ACL subject `deploy-<id>`.
+    pub robots: Vec<String>,
 }
 
 /// Checkpoints.
@@ -135,6 +141,8 @@ pub struct ClusterConfig {
     pub tls: Option<TlsSection>,
     /// Signing (absent: unsigned policies).
     pub signing: Option<SigningSection>,
+    /// Robots (absent: none in the ACL).
+    pub deploy: Option<DeploySection>,
 }
 
 impl ClusterConfig {
@@ -154,22 +162,36 @@ impl ClusterConfig {
         Self::from_toml_str(&s)
     }
 
-    /// Every `(host, actor id, envs, threads, seed)`.
-    pub fn actor_instances(&self) -> Vec<(String, u32, usize, usize, u64)> {
+    /// Every `(host, actor id, envs, threads)`. An actor's environment seed comes from the
+    /// run seed, its id and its incarnation (`actor::worker`), so a restarted actor does not
+    /// replay its predecessor's episodes.
+    pub fn actor_instances(&self) -> Vec<(String, u32, usize, usize)> {
         self.actors
             .iter()
             .flat_map(|h| {
-                (0..h.count).map(move |k| {
-                    (
-                        h.host.clone(),
-                        h.first_id + k,
-                        h.envs,
-                        h.threads,
-                        h.seed + k as u64,
-                    )
-                })
+                (0..h.count).map(move |k| (h.host.clone(), h.first_id + k, h.envs, h.threads))
             })
             .collect()
+    }
+
+    /// The router's access control for this cluster: the learner, every actor id of
+    /// `[[actors]]`, every robot of `[deploy]` and the operator ([`broker::AclSpec`]).
+    pub fn acl_spec(&self) -> broker::AclSpec {
+        let ids: Vec<u32> = self.actor_instances().iter().map(|a| a.1).collect();
+        let robots: Vec<&str> = self
+            .deploy
+            .iter()
+            .flat_map(|d| d.robots.iter().map(String::as_str))
+            .collect();
+        broker::AclSpec::conventional(&ids, &robots)
+    }
+
+    /// The TLS layout of `[tls]`, if any.
+    pub fn tls_layout(&self) -> Option<broker::TlsLayout> {
+        self.tls.as_ref().map(|t| broker::TlsLayout {
+            ca: t.ca.clone(),
+            dir: t.dir.clone(),
+        })
     }
 
     /// Check values.
@@ -226,6 +248,11 @@ impl ClusterConfig {
         if self.checkpoint.interval == 0 {
             return bad("checkpoint.interval must be ≥ 1".into());
         }
+        for r in self.deploy.iter().flat_map(|d| &d.robots) {
+            if let Err(e) = broker::validate_id(r) {
+                return bad(format!("deploy.robots: {e}"));
+            }
+        }
         if let Some(s) = &self.signing {
             if let Err(e) = broker::signing::public_key_from_hex(&s.public_key) {
                 return bad(format!("signing.public_key: {e}"));
@@ -250,12 +277,42 @@ impl ClusterConfig {
         if let Some(s) = &self.signing {
             o.signing_key = Some(s.key.clone());
         }
-        if let Some(t) = &self.tls {
-            o.tls = Some(broker::TlsFiles {
-                root_ca: t.ca.clone(),
-                cert: t.dir.join("learner.pem"),
-                key: t.dir.join("learner.key"),
-            });
+        if let Some(t) = self.tls_layout() {
+            o.tls = Some(t.files("learner"));
         }
     }
+}
+
+/// The secured router's config for `cluster`: `base` (the TLS router config text) with the
+/// access control of [`ClusterConfig::acl_spec`], under a header naming both inputs and the
+/// command that wrote it (`learner acl`).
+pub fn router_acl_config(
+    cluster: &ClusterConfig,
+    base: &str,
+    cluster_path: &Path,
+    base_path: &Path,
+) -> Result<String, ClusterConfigError> {
+    let c = cluster_path.display().to_string();
+    let b = base_path.display().to_string();
+    let header = [
+        "cpgrl router: TLS listener, mutual TLS and access control (default deny).".to_string(),
+        format!("Generated from {c} and {b} by"),
+        format!("  learner acl --cluster {c} --base {b} --out <this file>"),
+        "Do not edit: change the inputs and generate it again (a test compares the two).".into(),
+        "Start: broker --config <this file> [--listen tls/<addr>:7447] [--store <dir>]".into(),
+        String::new(),
+        "zenoh's ACL cannot say \"an actor may put on traj/<its own id>\" generically, so each"
+            .into(),
+        "actor has its own subject (certificate CN actor-<id>) and rules, each robot too".into(),
+        "(deploy-<robot id>: subscribe and query policy/final, subscribe its command key). The"
+            .into(),
+        "run id position is \"*\": the rules hold for every run on this router. Egress (router ->"
+            .into(),
+        "node) is open under cpgrl/**: a node only receives what its allowed declarations and"
+            .into(),
+        "queries asked for.".into(),
+    ];
+    let refs: Vec<&str> = header.iter().map(String::as_str).collect();
+    broker::session::render_router_config(&cluster.acl_spec(), base, &refs)
+        .map_err(|e| ClusterConfigError::Invalid(e.to_string()))
 }

@@ -1,12 +1,15 @@
 //! The single-node test mode (`learner local`): the learner hosts the zenoh router
-//! in-process on a free 127.0.0.1 port, spawns N actor **processes**, supervises them
-//! (an actor that exits is restarted with a new incarnation) and trains with
-//! [`crate::cluster::serve()`]. Actors run the `actor` binary next to the learner binary
+//! in-process on a free 127.0.0.1 port — or, given `connect` endpoints, joins an existing
+//! router (a `broker` that keeps the final policy for robots started later) — spawns N actor
+//! **processes** on the same endpoint, zenoh config file and TLS layout
+//! (`<dir>/actor-<id>.{pem,key}`), supervises them (an actor that exits is restarted with a
+//! new incarnation) and trains with [`crate::cluster::serve()`]. Actors run the `actor` binary next to the learner binary
 //! (`target/release/actor`); when it is missing and the learner was started by
 //! `cargo run`, it is built first (`$CARGO build --release -p actor`); failing that the
 //! learner runs its own `learner actor` subcommand (same code, `actor::worker`).
 
 use crate::cluster::{serve, ClusterError, ServeOptions, ServeOutcome};
+use broker::TlsLayout;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,14 +25,37 @@ pub struct ActorCommand {
     pub prefix: Vec<String>,
 }
 
+/// How the actors reach the router.
+#[derive(Debug, Clone)]
+pub struct ActorLink {
+    /// Router endpoint.
+    pub endpoint: String,
+    /// zenoh JSON5 config file (`--zenoh-config`).
+    pub zenoh_config: Option<PathBuf>,
+    /// TLS layout: actor k uses `<dir>/actor-<k>.{pem,key}`.
+    pub tls: Option<TlsLayout>,
+}
+
 impl ActorCommand {
-    /// A command line for actor `id` of `run` connecting to `endpoint`.
-    pub fn command(&self, endpoint: &str, run: &str, id: u32, threads: usize) -> Command {
+    /// A command line for actor `id` of `run`.
+    pub fn command(&self, link: &ActorLink, run: &str, id: u32, threads: usize) -> Command {
         let mut c = Command::new(&self.program);
         c.args(&self.prefix)
-            .args(["--connect", endpoint, "--run", run, "--id"])
+            .args(["--connect", &link.endpoint, "--run", run, "--id"])
             .arg(id.to_string())
             .args(["--threads", &threads.to_string()]);
+        if let Some(f) = &link.zenoh_config {
+            c.arg("--zenoh-config").arg(f);
+        }
+        if let Some(t) = &link.tls {
+            let f = t.files(&format!("actor-{id}"));
+            c.arg("--tls-ca")
+                .arg(f.root_ca)
+                .arg("--tls-cert")
+                .arg(f.cert)
+                .arg("--tls-key")
+                .arg(f.key);
+        }
         c
     }
 }
@@ -100,14 +126,14 @@ impl Supervisor {
     /// Start `n` actors (ids 0..n) with logs in `log_dir/actor-<id>.log`.
     pub fn start(
         cmd: ActorCommand,
-        endpoint: String,
+        link: ActorLink,
         run: String,
         n: u32,
         threads: usize,
         log_dir: PathBuf,
     ) -> Self {
         let spawn = {
-            let (cmd, endpoint, run, log_dir) = (cmd, endpoint, run, log_dir);
+            let (cmd, link, run, log_dir) = (cmd, link, run, log_dir);
             move |id: u32| -> Option<Child> {
                 let log = std::fs::OpenOptions::new()
                     .create(true)
@@ -116,7 +142,7 @@ impl Supervisor {
                     .ok()?;
                 let err = log.try_clone().ok()?;
                 match cmd
-                    .command(&endpoint, &run, id, threads)
+                    .command(&link, &run, id, threads)
                     .stdin(Stdio::null())
                     .stdout(log)
                     .stderr(err)
@@ -197,23 +223,36 @@ impl Drop for Supervisor {
     }
 }
 
-/// Run the single-node mode: router in-process, `actors` actor processes, training.
+/// Run the single-node mode: `actors` actor processes and training, with the router
+/// in-process (`opts.connect` empty) or the router at `opts.connect`.
 pub fn run_local(opts: ServeOptions, actors: u32) -> Result<ServeOutcome, ClusterError> {
+    if !opts.connect.is_empty() {
+        let endpoint = opts.connect[0].clone();
+        return run_local_with(opts, actors, endpoint);
+    }
     run_local_on(opts, actors, free_port()?)
 }
 
-/// [`run_local`] with the router on 127.0.0.1:`port`.
+/// [`run_local`] with the router in-process on 127.0.0.1:`port`.
 pub fn run_local_on(
     mut opts: ServeOptions,
     actors: u32,
     port: u16,
 ) -> Result<ServeOutcome, ClusterError> {
-    if actors == 0 {
-        return Err(ClusterError::Options("need at least one actor".into()));
-    }
     let endpoint = format!("tcp/127.0.0.1:{port}");
     opts.listen = vec![endpoint.clone()];
     opts.connect.clear();
+    run_local_with(opts, actors, endpoint)
+}
+
+fn run_local_with(
+    mut opts: ServeOptions,
+    actors: u32,
+    endpoint: String,
+) -> Result<ServeOutcome, ClusterError> {
+    if actors == 0 {
+        return Err(ClusterError::Options("need at least one actor".into()));
+    }
     opts.envs_per_actor = (opts.cfg.num_envs / actors as usize).max(1);
     let threads = (opts.cfg.threads / actors as usize).max(1);
     opts.threads_per_actor = threads;
@@ -221,7 +260,12 @@ pub fn run_local_on(
     std::fs::create_dir_all(&out)?;
     let cmd = locate_actor();
     tracing::info!(%endpoint, actors, program = %cmd.program.display(), "single-node mode");
-    let mut sup = Supervisor::start(cmd, endpoint, opts.run_id.clone(), actors, threads, out);
+    let link = ActorLink {
+        endpoint,
+        zenoh_config: opts.zenoh_config.clone(),
+        tls: opts.tls_layout.clone(),
+    };
+    let mut sup = Supervisor::start(cmd, link, opts.run_id.clone(), actors, threads, out);
     let r = serve(opts);
     sup.shutdown();
     r

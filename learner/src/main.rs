@@ -1,14 +1,17 @@
 //! `learner`: trains CPG-RL policies.
 //!
-//! - `learner local [--config configs/train/forward_cpu.toml] [--actors 2]`: the single-node test
-//!   mode — router in-process, actor processes over zenoh on 127.0.0.1, progress bar,
-//!   metrics, checkpoints, the final policy file;
+//! - `learner local [--config configs/train/forward_cpu.toml] [--actors 2] [--connect <router>]`:
+//!   the single-node test mode — router in-process (or the `broker` at `--connect`, which
+//!   keeps the final policy for robots started later), actor processes over zenoh, progress
+//!   bar, metrics, checkpoints, the final policy file;
 //! - `learner serve --config <file> [--listen <ep> | --connect <router>] [--resume]`: the
 //!   distributed learner (actors on other machines);
 //! - `learner train --config <file>`: everything in this process, no zenoh (the fallback);
 //! - `learner actor …`: an actor process (the `actor` binary's code), used when no `actor`
 //!   binary sits next to this one;
 //! - `learner config --print <file>`: a run config as it resolves, beside the defaults;
+//! - `learner acl --cluster <cluster.toml>`: the secured router's config with the access
+//!   control for every actor and robot of the cluster file;
 //! - `learner pubkey --key <file>`: the public key of a policy-signing key.
 
 /// SIGINT / SIGTERM → finish the current iteration, checkpoint, write the final policy.
@@ -38,7 +41,7 @@ enum Cmd {
     #[command(mut_arg("envs", |a| a.help("Override the number of environments")))]
     Train {
         /// Run config (TOML).
-        #[arg(long, default_value = "configs/train/forward_cpu.toml")]
+        #[arg(long, default_value = DEFAULT_CONFIG)]
         config: PathBuf,
         /// Resume from the run directory's checkpoint.
         #[arg(long)]
@@ -49,13 +52,17 @@ enum Cmd {
         #[arg(long)]
         quiet: bool,
     },
-    /// Single-node test mode: router in-process + actor processes over zenoh.
+    /// Single-node test mode: router in-process (or --connect) + actor processes over zenoh.
     Local {
         #[command(flatten)]
         common: Common,
         /// Actor processes.
         #[arg(long, default_value_t = 2)]
         actors: u32,
+        /// Use the router at this endpoint (e.g. a `broker --store …`, so a robot started
+        /// after training still gets the final policy) instead of one in-process.
+        #[arg(long)]
+        connect: Vec<String>,
     },
     /// Distributed learner: publish the spec and policies, consume remote trajectories.
     Serve {
@@ -79,8 +86,13 @@ enum Cmd {
     #[command(hide = true)]
     Actor {
         /// Router endpoint(s).
-        #[arg(long, required = true)]
+        #[arg(long, required_unless_present = "zenoh_config")]
         connect: Vec<String>,
+        /// zenoh JSON5 client config file.
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+        #[command(flatten)]
+        tls: broker::cli::TlsArgs,
         /// Run id.
         #[arg(long)]
         run: String,
@@ -126,6 +138,19 @@ enum Cmd {
         #[arg(long)]
         print: PathBuf,
     },
+    /// Write the secured router's zenoh config: the base TLS router config with the access
+    /// control for the learner, every actor of the cluster file, its robots and the operator.
+    Acl {
+        /// Cluster file (actors from `[[actors]]`, robots from `[deploy]`).
+        #[arg(long)]
+        cluster: PathBuf,
+        /// Base router config (TLS listener, transport), without access control.
+        #[arg(long, default_value = "configs/zenoh/router-tls.json5")]
+        base: PathBuf,
+        /// Output file (written atomically); default: standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Print the public key (hex) of a policy-signing key file.
     Pubkey {
         /// Key file (64 hex digits).
@@ -133,6 +158,10 @@ enum Cmd {
         key: PathBuf,
     },
 }
+
+/// The run config `train`, `local` and `serve` use without `--config` (and without a cluster
+/// file naming one): the README's walking recipe.
+const DEFAULT_CONFIG: &str = "configs/train/forward_cpu.toml";
 
 /// The command-line overrides of a run config (`train`, `local`, `serve`).
 #[derive(clap::Args)]
@@ -179,13 +208,26 @@ impl Overrides {
 /// Options shared by `local` and `serve`.
 #[derive(clap::Args)]
 struct Common {
-    /// Run config (TOML).
-    #[arg(long, default_value = "configs/train/forward_cpu.toml")]
-    config: PathBuf,
+    /// Run config (TOML) [default: the cluster file's learner.train_config, else
+    /// configs/train/forward_cpu.toml]
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Cluster file (configs/cluster/cluster.toml): run id, lag, credits, lease, signing key,
-    /// checkpoint dir; flags below override it.
+    /// TLS, checkpoint dir; flags below override it.
     #[arg(long)]
     cluster: Option<PathBuf>,
+    /// zenoh JSON5 config file for this process's session (client with --connect, else the
+    /// in-process router), e.g. configs/zenoh/client-tls.json5; `learner local` passes it on
+    /// to its actors.
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+    /// TLS CA certificate; with --tls-dir, connect over mTLS as `<dir>/learner.{pem,key}`
+    /// (actors started by `local`: `<dir>/actor-<id>.{pem,key}`).
+    #[arg(long, requires = "tls_dir")]
+    tls_ca: Option<PathBuf>,
+    /// Directory of the role certificates (`<role>.pem`, `<role>.key`).
+    #[arg(long, requires = "tls_ca")]
+    tls_dir: Option<PathBuf>,
     /// Resume from the run directory's checkpoint (policy versions stay monotonic).
     #[arg(long)]
     resume: bool,
@@ -213,9 +255,6 @@ struct Common {
 
 impl Common {
     fn options(&self) -> Result<ServeOptions> {
-        let path = actor::resolve_path(&self.config);
-        let mut cfg =
-            TrainConfig::from_file(&path).with_context(|| format!("loading {}", path.display()))?;
         let cluster = match &self.cluster {
             Some(p) => Some(
                 learner::cluster_config::ClusterConfig::from_file(&actor::resolve_path(p))
@@ -223,6 +262,14 @@ impl Common {
             ),
             None => None,
         };
+        let config = match (&self.config, &cluster) {
+            (Some(c), _) => c.clone(),
+            (None, Some(c)) => c.learner.train_config.clone(),
+            (None, None) => PathBuf::from(DEFAULT_CONFIG),
+        };
+        let path = actor::resolve_path(&config);
+        let mut cfg =
+            TrainConfig::from_file(&path).with_context(|| format!("loading {}", path.display()))?;
         // The cluster file's checkpoint dir, unless --out overrides it.
         if let Some(c) = &cluster {
             cfg.out_dir = Some(c.checkpoint.dir.clone());
@@ -249,6 +296,18 @@ impl Common {
         if let Some(k) = &self.sign_key {
             o.signing_key = Some(k.clone());
         }
+        if let Some(f) = &self.zenoh_config {
+            o.zenoh_config = Some(f.clone());
+        }
+        if let (Some(ca), Some(dir)) = (&self.tls_ca, &self.tls_dir) {
+            o.tls_layout = Some(broker::TlsLayout {
+                ca: ca.clone(),
+                dir: dir.clone(),
+            });
+        }
+        if let Some(t) = &o.tls_layout {
+            o.tls = Some(t.files("learner"));
+        }
         o.resume = self.resume;
         o.progress = !self.quiet;
         o.stop = stop::stop_on_signals()?;
@@ -262,6 +321,8 @@ struct TrainLine {
     policy: String,
     iterations: u64,
     env_steps: u64,
+    #[serde(rename = "final")]
+    final_policy: bool,
     wall_s: f64,
     mean_return: f64,
     vx_error: f64,
@@ -275,6 +336,7 @@ fn report(o: &learner::cluster::ServeOutcome) {
             "policy": o.policy_path.display().to_string(),
             "iterations": o.status.iteration,
             "policy_version": o.status.policy_version,
+            "final": o.complete,
             "wall_s": (o.wall_s * 10.0).round() / 10.0,
             "mean_return": last.map_or(f64::NAN, |m| m.mean_return),
             "counters": o.status.counters,
@@ -319,6 +381,7 @@ fn main() -> Result<()> {
                 policy: outcome.policy_path.display().to_string(),
                 iterations: runner.ppo.iteration,
                 env_steps: runner.ppo.env_steps,
+                final_policy: outcome.complete,
                 wall_s: (outcome.wall_s * 10.0).round() / 10.0,
                 mean_return: last.map_or(f64::NAN, |m| m.mean_return),
                 vx_error: last.map_or(f64::NAN, |m| m.vx_error),
@@ -351,8 +414,16 @@ fn main() -> Result<()> {
                 .with_context(|| format!("writing {}", out.display()))?;
             eprintln!("wrote {}: the mean of {} files", out.display(), files.len());
         }
-        Cmd::Local { common, actors } => {
-            let o = common.options()?;
+        Cmd::Local {
+            common,
+            actors,
+            connect,
+        } => {
+            let mut o = common.options()?;
+            if !connect.is_empty() {
+                o.connect = connect;
+                o.listen.clear();
+            }
             eprintln!(
                 "single-node mode: {} actor processes × {} envs, batch {} envs × {} steps → {}",
                 actors,
@@ -390,20 +461,24 @@ fn main() -> Result<()> {
         }
         Cmd::Actor {
             connect,
+            zenoh_config,
+            tls,
             run,
             id,
             envs,
             threads,
         } => {
+            let tls = tls.files();
             let args = actor::worker::WorkerArgs {
                 connect,
+                zenoh_config,
                 run,
                 id,
                 envs,
                 threads,
                 seed: None,
                 lease_ms: broker::session::DEFAULT_LEASE_MS,
-                tls: None,
+                tls,
                 trusted_keys: vec![],
                 max_chunks: None,
             };
@@ -436,6 +511,31 @@ fn main() -> Result<()> {
                 if e.kind() != std::io::ErrorKind::BrokenPipe {
                     return Err(e.into());
                 }
+            }
+        }
+        Cmd::Acl { cluster, base, out } => {
+            let cluster_path = actor::resolve_path(&cluster);
+            let c = learner::cluster_config::ClusterConfig::from_file(&cluster_path)
+                .with_context(|| format!("loading {}", cluster.display()))?;
+            let base_path = actor::resolve_path(&base);
+            let base_text = std::fs::read_to_string(&base_path)
+                .with_context(|| format!("reading {}", base.display()))?;
+            let text = learner::cluster_config::router_acl_config(&c, &base_text, &cluster, &base)?;
+            match out {
+                Some(out) => {
+                    deploy::policy::write_atomic_bytes(&out, text.as_bytes())
+                        .with_context(|| format!("writing {}", out.display()))?;
+                    eprintln!(
+                        "wrote {}: access control for {} actors, robots {:?}",
+                        out.display(),
+                        c.actor_instances().len(),
+                        c.deploy
+                            .as_ref()
+                            .map(|d| d.robots.clone())
+                            .unwrap_or_default()
+                    );
+                }
+                None => print!("{text}"),
             }
         }
         Cmd::Pubkey { key } => {

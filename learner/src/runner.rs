@@ -75,7 +75,12 @@ impl RolloutSource for InProcess<'_> {
         Ok(String::new())
     }
 
-    fn finish(&mut self, _ppo: &Ppo, _average: Option<&PolicyFile>) -> Result<(), RunnerError> {
+    fn finish(
+        &mut self,
+        _ppo: &Ppo,
+        _average: Option<&PolicyFile>,
+        _complete: bool,
+    ) -> Result<(), RunnerError> {
         Ok(())
     }
 }

@@ -165,6 +165,11 @@ pub struct PolicyMeta {
     pub sha256_of_tensors: String,
     /// Environment steps the policy was trained on.
     pub trained_env_steps: u64,
+    /// `Some(false)`: written by a run stopped before its iteration or time budget (a
+    /// signal, a preemption): usable, but not the run's final policy (`--resume` finishes
+    /// it). Absent: a run that reached its budget. See [`PolicyMeta::is_final`].
+    #[serde(rename = "final", default, skip_serializing_if = "Option::is_none")]
+    pub final_policy: Option<bool>,
 }
 
 impl PolicyMeta {
@@ -190,7 +195,13 @@ impl PolicyMeta {
             policy_version: 0,
             sha256_of_tensors: String::new(),
             trained_env_steps: 0,
+            final_policy: None,
         }
+    }
+
+    /// False only for a policy written by an interrupted run (`"final": false`).
+    pub fn is_final(&self) -> bool {
+        self.final_policy != Some(false)
     }
 
     /// The validated observation layout.

@@ -236,6 +236,12 @@ fn main() -> Result<()> {
         deploy::policy::PolicyFile::load(&policy_path)
             .with_context(|| format!("loading {}", policy_path.display()))?
     };
+    if !policy.meta.is_final() {
+        tracing::warn!(
+            policy = %policy_path.display(),
+            "written by an interrupted training run (\"final\": false); `learner … --resume` finishes it"
+        );
+    }
     let mut base = match &cli.config {
         Some(p) => TrainConfig::from_file(p)?.env,
         None => actor::config::EnvConfig::default(),

@@ -301,6 +301,9 @@ pub struct ServeOutcome {
     pub status: Status,
     /// Seconds.
     pub wall_s: f64,
+    /// The run reached its budget and `policy/final` was published (false: stopped by a
+    /// signal; the policy file says `"final": false`).
+    pub complete: bool,
 }
 
 /// Wait until the pending chunks hold at least `num_envs` environments, then take the

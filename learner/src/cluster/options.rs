@@ -5,7 +5,7 @@ use crate::ppo::PpoError;
 use crate::runner::{RunnerError, TrainConfig};
 use actor::spec::ActorSpec;
 use actor::wire::term_sum_names;
-use broker::session::{self, TlsFiles};
+use broker::session::{self, TlsFiles, TlsLayout};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
@@ -85,8 +85,14 @@ pub struct ServeOptions {
     pub threads_per_actor: usize,
     /// Ed25519 signing key file (64 hex digits).
     pub signing_key: Option<PathBuf>,
+    /// zenoh JSON5 config file the session starts from (client or router,
+    /// `broker::session::{client,router}_config_from`).
+    pub zenoh_config: Option<PathBuf>,
     /// TLS identity (listener in router mode, client otherwise).
     pub tls: Option<TlsFiles>,
+    /// The cluster's TLS layout, for the actor processes `learner local` starts
+    /// (`<dir>/actor-<id>.{pem,key}`).
+    pub tls_layout: Option<TlsLayout>,
     /// Progress bar.
     pub progress: bool,
     /// Set to stop after the current iteration (checkpoint, final policy).
@@ -114,7 +120,9 @@ impl ServeOptions {
             envs_per_actor,
             threads_per_actor: 1,
             signing_key: None,
+            zenoh_config: None,
             tls: None,
+            tls_layout: None,
             progress: false,
             stop: Arc::new(AtomicBool::new(false)),
             publish_times: None,
@@ -145,20 +153,13 @@ pub fn actor_spec(opts: &ServeOptions) -> Result<ActorSpec, ClusterError> {
 }
 
 pub(crate) fn open_session(opts: &ServeOptions) -> Result<zenoh::Session, ClusterError> {
-    let mut cfg = if !opts.connect.is_empty() {
-        let mut c = session::client_config(&opts.connect)?;
-        if let Some(tls) = &opts.tls {
-            session::apply_tls_client(&mut c, tls)?;
-        }
-        c
+    let file = opts.zenoh_config.as_deref();
+    let lease = Some(opts.lease_ms);
+    let cfg = if !opts.connect.is_empty() {
+        session::client_config_from(file, &opts.connect, lease, opts.tls.as_ref())?
     } else {
-        let mut c = session::router_config(&opts.listen)?;
-        if let Some(tls) = &opts.tls {
-            session::apply_tls_listener(&mut c, tls, true)?;
-        }
-        c
+        session::router_config_from(file, &opts.listen, lease, opts.tls.as_ref())?
     };
-    session::set_lease(&mut cfg, opts.lease_ms)?;
     tracing::info!(listen = ?opts.listen, connect = ?opts.connect, "learner opening zenoh session");
     zenoh::open(cfg).wait().map_err(zerr)
 }

@@ -234,5 +234,6 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         history: outcome.history,
         status,
         wall_s: started.elapsed().as_secs_f64(),
+        complete: outcome.complete,
     })
 }

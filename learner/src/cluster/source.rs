@@ -292,26 +292,42 @@ impl RolloutSource for ZenohSource {
         Some("cluster")
     }
 
-    fn finish(&mut self, ppo: &Ppo, average: Option<&PolicyFile>) -> Result<(), RunnerError> {
+    fn finish(
+        &mut self,
+        ppo: &Ppo,
+        average: Option<&PolicyFile>,
+        complete: bool,
+    ) -> Result<(), RunnerError> {
         self.stop_credits();
-        // `policy/final`: the last version, or with `average_snapshots` the weight average
-        // of the last save points (the last version's own file is `policy_final`).
         let (_, mut policy) = self.bc.publish(ppo).map_err(source_err)?;
-        if let Some(avg) = average {
-            policy.file = avg.to_bytes()?;
-            (policy.signature, policy.signer_key_id) = self.bc.sign(&policy.file);
+        if !complete {
+            // An interrupted run (SIGTERM, preemption) is not the run's final policy: a
+            // robot waiting on `policy/final` must not take it. `--resume` finishes the run.
+            tracing::warn!(
+                key = %self.keys.policy_final(),
+                "run interrupted: policy/final not published"
+            );
+        } else {
+            // `policy/final`: the last version, or with `average_snapshots` the weight
+            // average of the last save points (the last version's own file is
+            // `policy_final`).
+            if let Some(avg) = average {
+                policy.file = avg.to_bytes()?;
+                (policy.signature, policy.signer_key_id) = self.bc.sign(&policy.file);
+            }
+            let enc = self
+                .bc
+                .outbox
+                .encode_to_vec(ppo.policy_version, &policy)
+                .map_err(|e| source_err(e.into()))?;
+            self.session
+                .put(self.keys.policy_final(), enc)
+                .congestion_control(CongestionControl::Block)
+                .priority(Priority::DataHigh)
+                .wait()
+                .map_err(|e| source_err(zerr(e)))?;
+            tracing::info!(key = %self.keys.policy_final(), version = ppo.policy_version, "final policy published");
         }
-        let enc = self
-            .bc
-            .outbox
-            .encode_to_vec(ppo.policy_version, &policy)
-            .map_err(|e| source_err(e.into()))?;
-        self.session
-            .put(self.keys.policy_final(), enc)
-            .congestion_control(CongestionControl::Block)
-            .priority(Priority::DataHigh)
-            .wait()
-            .map_err(|e| source_err(zerr(e)))?;
         let status = self.status(ppo, true);
         self.write_status(&status).map_err(source_err)?;
         tracing::info!(counters = ?status.counters, "distributed run done");

@@ -69,6 +69,8 @@ pub struct EvalResult {
     pub action_space: String,
     /// Policy version.
     pub policy_version: u64,
+    /// False for a policy written by an interrupted training run (`"final": false`).
+    pub policy_final: bool,
     /// Seeds that fell.
     pub falls: usize,
     /// Mean vx (m/s).

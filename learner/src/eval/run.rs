@@ -296,6 +296,7 @@ pub fn evaluate(
         obs: format!("{obs_space:?}").to_lowercase(),
         action_space: format!("{action:?}").to_lowercase(),
         policy_version: policy.meta.policy_version,
+        policy_final: policy.meta.is_final(),
         falls: per_seed.len() - ok.len(),
         vx,
         vx_std,

@@ -59,7 +59,7 @@ pub fn keep_snapshot(
     out: &Path,
     iteration: u64,
 ) -> Result<(), RunnerError> {
-    let save_point = iteration % cfg.save_interval == 0;
+    let save_point = iteration.is_multiple_of(cfg.save_interval);
     if cfg.keep_snapshots || (cfg.average_snapshots >= 2 && save_point) {
         write_snapshot(policy, out, iteration)?;
     }
@@ -142,6 +142,7 @@ pub fn averaged_policy(
 /// iteration's policy), or with `average_snapshots` the average of the last save points
 /// ([`averaged_policy`]), `last` then going to `policy_final.safetensors`. Returns the
 /// average when there is one (what `policy.safetensors` now holds instead of `last`).
+/// An interrupted run (`last` says `"final": false`) writes `last` only.
 pub fn write_final_policy(
     cfg: &TrainConfig,
     out: &Path,
@@ -149,7 +150,11 @@ pub fn write_final_policy(
     last: &PolicyFile,
 ) -> Result<Option<PolicyFile>, RunnerError> {
     let policy_path = out.join("policy.safetensors");
-    let avg = averaged_policy(cfg, out, iteration)?;
+    let avg = if last.meta.is_final() {
+        averaged_policy(cfg, out, iteration)?
+    } else {
+        None
+    };
     match &avg {
         Some(avg) => {
             last.write_atomic(out.join("policy_final.safetensors"))?;

@@ -46,10 +46,16 @@ pub trait RolloutSource {
     fn mode(&self) -> Option<&'static str> {
         None
     }
-    /// The run ended at its limits or on `stop` and `policy.safetensors` is written:
-    /// `average` is what it holds when that is the weight average of the last save points
-    /// rather than `ppo`'s own policy.
-    fn finish(&mut self, ppo: &Ppo, average: Option<&PolicyFile>) -> Result<(), RunnerError>;
+    /// The run ended and `policy.safetensors` is written: `average` is what it holds when
+    /// that is the weight average of the last save points rather than `ppo`'s own policy;
+    /// `complete` is false when `stop` ended it before its iteration or time budget (the
+    /// file then says `"final": false`, and nothing may announce it as the final policy).
+    fn finish(
+        &mut self,
+        ppo: &Ppo,
+        average: Option<&PolicyFile>,
+        complete: bool,
+    ) -> Result<(), RunnerError>;
 }
 
 /// Outcome of a run.
@@ -61,12 +67,15 @@ pub struct TrainOutcome {
     pub history: Vec<IterationMetrics>,
     /// Wall-clock seconds.
     pub wall_s: f64,
+    /// The run reached its iteration or time budget (false: stopped by a signal).
+    pub complete: bool,
 }
 
 /// Train `ppo` on `source` until `max_iterations`, `max_minutes` or `stop` (the iteration
-/// in progress finishes; then the checkpoint and the final policy are written as at the
-/// limits, so a stopped run resumes from its last iteration). Writes the metrics (CSV,
-/// MCAP, PNG), checkpoints and `out/policy.safetensors`.
+/// in progress finishes; then the checkpoint is written as at the limits, so a stopped run
+/// resumes from its last iteration, and `out/policy.safetensors` is the last policy marked
+/// `"final": false`). Writes the metrics (CSV, MCAP, PNG), checkpoints and
+/// `out/policy.safetensors`.
 pub fn train(
     cfg: &TrainConfig,
     ppo: &mut Ppo,
@@ -92,6 +101,7 @@ pub fn train(
     let mut batch = Batch::default();
     let mut storage: Option<RolloutStorage> = None;
     source.publish(ppo)?;
+    let mut complete = true;
     while ppo.iteration < cfg.max_iterations {
         if cfg.max_minutes > 0.0 && started.elapsed().as_secs_f64() > 60.0 * cfg.max_minutes {
             tracing::info!("time limit reached");
@@ -99,12 +109,14 @@ pub fn train(
         }
         if stop.load(Ordering::Relaxed) {
             tracing::info!(iteration = ppo.iteration, "stopped by signal");
+            complete = false;
             break;
         }
         // Rollout.
         let t0 = Instant::now();
         if !source.next_batch(ppo, stop, &mut batch)? {
             tracing::info!(iteration = ppo.iteration, "stopped by signal");
+            complete = false;
             break;
         }
         let collect_s = t0.elapsed().as_secs_f64();
@@ -153,7 +165,7 @@ pub fn train(
         log.push(m)?;
         bar.inc(1);
         // Save and select.
-        if ppo.iteration % cfg.save_interval == 0 {
+        if ppo.iteration.is_multiple_of(cfg.save_interval) {
             artifacts::save_checkpoint(ppo, cfg, meta, out, source.mode())?;
         }
         if sel.due(ppo.iteration) {
@@ -174,16 +186,30 @@ pub fn train(
         )?;
     }
     // Export.
-    let last = ppo.export_policy(meta.clone())?;
+    let mut last_meta = meta.clone();
+    if !complete {
+        last_meta.final_policy = Some(false);
+    }
+    let last = ppo.export_policy(last_meta)?;
     let avg = artifacts::write_final_policy(cfg, out, ppo.iteration, &last)?;
-    source.finish(ppo, avg.as_ref())?;
+    source.finish(ppo, avg.as_ref(), complete)?;
     let policy_path = out.join("policy.safetensors");
     let png = log.finish()?;
-    tracing::info!(policy = %policy_path.display(), plot = %png.display(), "training done");
+    if complete {
+        tracing::info!(policy = %policy_path.display(), plot = %png.display(), "training done");
+    } else {
+        tracing::warn!(
+            policy = %policy_path.display(),
+            iteration = ppo.iteration,
+            of = cfg.max_iterations,
+            "training interrupted: the policy says \"final\": false; --resume finishes the run"
+        );
+    }
     Ok(TrainOutcome {
         policy_path,
         history: log.history.clone(),
         wall_s: started.elapsed().as_secs_f64(),
+        complete,
     })
 }
 
