@@ -13,20 +13,25 @@
 #SBATCH --output=cpgrl-%j.log
 set -euo pipefail
 
+# Knobs (environment): BIN, RUN_ID, RUN_DIR, ACTORS_PER_NODE, PORT, and LEARNER_ARGS for
+# extra learner flags (e.g. LEARNER_ARGS="--iterations 500").
 BIN=${BIN:-$PWD/target/release}
 RUN_ID=${RUN_ID:-forward-cluster}
 RUN_DIR=${RUN_DIR:-$PWD/runs/$RUN_ID}
 ACTORS_PER_NODE=${ACTORS_PER_NODE:-2}
+PORT=${PORT:-7447}
 mapfile -t NODES < <(scontrol show hostnames "$SLURM_JOB_NODELIST")
 HEAD=${NODES[0]}
-ENDPOINT="tcp/${HEAD}:7447"
+ENDPOINT="tcp/${HEAD}:${PORT}"
 
+# The router keeps the run's final policy in $RUN_DIR/store for robots started later.
 srun --nodes=1 --ntasks=1 -w "$HEAD" --overlap \
-  "$BIN/broker" --listen tcp/0.0.0.0:7447 --lease-ms 3000 &
+  "$BIN/broker" --listen "tcp/0.0.0.0:${PORT}" --lease-ms 3000 --store "$RUN_DIR/store" &
 ROUTER=$!
 
+# shellcheck disable=SC2086 # LEARNER_ARGS is a list of flags
 "$BIN/learner" serve --config configs/train/forward_cpu.toml --connect "$ENDPOINT" \
-  --run "$RUN_ID" --out "$RUN_DIR" --resume --quiet &
+  --run "$RUN_ID" --out "$RUN_DIR" --resume --quiet ${LEARNER_ARGS:-} &
 LEARNER=$!
 trap 'kill -INT $LEARNER; wait $LEARNER; scontrol requeue $SLURM_JOB_ID' USR1
 
