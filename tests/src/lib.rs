@@ -1,6 +1,7 @@
 //! Helpers shared by the end-to-end tests: the release binaries (built once per test
-//! process with `cargo build --release -p actor -p learner -p broker`), child processes that
-//! are killed when dropped, free ports, small run configs, and the learner's status file.
+//! process with `cargo build --release -p actor -p learner -p broker -p deploy`), child
+//! processes that are killed when dropped, free ports, small run configs, TLS certificates
+//! (`configs/cluster/make-certs.sh`) and the learner's status file.
 
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
@@ -18,6 +19,30 @@ pub struct Bins {
     pub actor: PathBuf,
     /// `broker`.
     pub broker: PathBuf,
+    /// `deploy`.
+    pub deploy: PathBuf,
+    /// `sim-a1`.
+    pub sim_a1: PathBuf,
+    /// `eval`.
+    pub eval: PathBuf,
+}
+
+impl Bins {
+    fn all(&self) -> [&PathBuf; 6] {
+        [
+            &self.learner,
+            &self.actor,
+            &self.broker,
+            &self.deploy,
+            &self.sim_a1,
+            &self.eval,
+        ]
+    }
+
+    /// The directory they are in (`<target>/release`).
+    pub fn dir(&self) -> &Path {
+        self.learner.parent().unwrap_or(Path::new("."))
+    }
 }
 
 /// The workspace root.
@@ -41,6 +66,9 @@ pub fn bins() -> Result<Bins> {
             learner: dir.join("learner"),
             actor: dir.join("actor"),
             broker: dir.join("broker"),
+            deploy: dir.join("deploy"),
+            sim_a1: dir.join("sim-a1"),
+            eval: dir.join("eval"),
         };
         if fresh(&b) {
             return Ok(b);
@@ -57,6 +85,8 @@ pub fn bins() -> Result<Bins> {
                 "learner",
                 "-p",
                 "broker",
+                "-p",
+                "deploy",
             ])
             .arg("--manifest-path")
             .arg(workspace().join("Cargo.toml"))
@@ -66,7 +96,7 @@ pub fn bins() -> Result<Bins> {
         if !status.success() {
             return Err(format!("cargo build failed: {status}"));
         }
-        for p in [&b.learner, &b.actor, &b.broker] {
+        for p in b.all() {
             if !p.exists() {
                 return Err(format!("{} missing", p.display()));
             }
@@ -104,13 +134,13 @@ fn newest_source() -> Option<std::time::SystemTime> {
 }
 
 /// All binaries exist and are newer than every source file (then `cargo build` is skipped:
-/// `-p actor -p learner -p broker` unifies features differently from `--workspace`, so it
-/// would relink them needlessly).
+/// `-p actor -p learner -p broker -p deploy` unifies features differently from
+/// `--workspace`, so it would relink them needlessly).
 fn fresh(b: &Bins) -> bool {
     let Some(src) = newest_source() else {
         return false;
     };
-    [&b.learner, &b.actor, &b.broker].iter().all(|p| {
+    b.all().iter().all(|p| {
         p.metadata()
             .and_then(|m| m.modified())
             .is_ok_and(|t| t >= src)
@@ -324,4 +354,58 @@ pub fn balanced(s: &Value) -> bool {
 /// Arguments as owned strings.
 pub fn args(a: &[&str]) -> Vec<String> {
     a.iter().map(|s| s.to_string()).collect()
+}
+
+/// A CA and one certificate per role in `dir` (`<role>.pem`, `<role>.key`, `ca.pem`), made by
+/// `configs/cluster/make-certs.sh`; `Err` when openssl is unavailable.
+pub fn make_certs(dir: &Path, roles: &[&str]) -> Result<broker::TlsLayout> {
+    let out = Command::new("sh")
+        .arg(workspace().join("configs/cluster/make-certs.sh"))
+        .args(["--days", "2"])
+        .arg(dir)
+        .args(roles)
+        .output()
+        .context("running make-certs.sh")?;
+    if !out.status.success() {
+        bail!(
+            "make-certs.sh failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok(broker::TlsLayout {
+        ca: dir.join("ca.pem"),
+        dir: dir.to_owned(),
+    })
+}
+
+/// Run `program args…` to completion (bounded), output in `dir/<name>.log`; returns the exit
+/// status and stdout+stderr.
+pub fn run_to_end(
+    dir: &Path,
+    name: &str,
+    program: &Path,
+    args: &[String],
+    secs: u64,
+) -> Result<(std::process::ExitStatus, String)> {
+    let mut p = Proc::spawn(dir, name, program, args)?;
+    let st = p.wait_exit(secs)?;
+    Ok((st, std::fs::read_to_string(&p.log).unwrap_or_default()))
+}
+
+/// The last line of `text` that parses as a JSON object.
+pub fn last_json(text: &str) -> Option<Value> {
+    text.lines()
+        .rev()
+        .filter(|l| l.trim_start().starts_with('{'))
+        .find_map(|l| serde_json::from_str(l).ok())
+}
+
+/// Send `sig` (`INT`, `TERM`, `KILL`) to the process group `pgid` (a child spawned with
+/// `process_group(0)`), as a terminal's Ctrl-C does. procps' `kill -INT -<pgid>` reads the
+/// group as an option and signals nothing; `kill -s INT -- -<pgid>` is the form that works.
+pub fn signal_group(pgid: u32, sig: &str) {
+    let _ = Command::new("kill")
+        .args(["-s", sig, "--", &format!("-{pgid}")])
+        .stderr(Stdio::null())
+        .status();
 }

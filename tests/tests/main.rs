@@ -4,4 +4,7 @@
 mod cluster;
 mod configs;
 mod docs;
+mod handoff;
+mod launch;
 mod netns;
+mod readme;
