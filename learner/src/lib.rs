@@ -40,5 +40,6 @@ pub mod ppo;
 pub mod runner;
 pub mod selection;
 pub mod storage;
+pub mod sweep;
 pub mod train;
 pub mod warm_start;

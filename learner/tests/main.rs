@@ -23,6 +23,7 @@ mod replay;
 mod runner_smoke;
 mod selection;
 mod shipped_policies;
+mod sweep;
 mod toy;
 mod toy_learns;
 mod train_configs;
