@@ -6,13 +6,15 @@
 #   docker build -t cpgrl:latest .
 #
 # Builder: Rust 1.95.0, the toolchain the workspace is built and tested with (Cargo.toml's
-# rust-version, the oldest the locked dependencies allow, is 1.90). Builder and runtime are
+# rust-version, the oldest the locked dependencies allow, is 1.91); protoc for the ONNX
+# protobuf types of candle-onnx. Builder and runtime are
 # both Debian bookworm, so the binaries find the same glibc and libfontconfig at run time.
 
 FROM rust:1.95.0-bookworm AS build
-# The learner's plots (plotters → font-kit) link libfontconfig and libfreetype.
+# The learner's plots (plotters → font-kit) link libfontconfig and libfreetype; candle-onnx's
+# build script runs protoc.
 RUN apt-get update \
- && apt-get install -y --no-install-recommends pkg-config libfontconfig1-dev \
+ && apt-get install -y --no-install-recommends pkg-config libfontconfig1-dev protobuf-compiler \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./

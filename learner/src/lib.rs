@@ -9,6 +9,7 @@
 //! - [`optim`]: Adam with savable state and the global grad-norm clip;
 //! - [`normalizer`]: running observation normalization;
 //! - [`blend`]: weight interpolation of two policy files (`learner blend`);
+//! - [`onnx`]: ONNX export of a policy file (`learner export --onnx`);
 //! - [`train`]: the training loop over a rollout source, the run config, what a run
 //!   writes;
 //! - [`runner`]: the in-process run (`learner train`): environments in this process;
@@ -34,6 +35,7 @@ pub mod local;
 pub mod metrics;
 pub mod model;
 pub mod normalizer;
+pub mod onnx;
 pub mod ops;
 pub mod optim;
 pub mod ppo;

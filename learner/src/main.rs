@@ -12,7 +12,9 @@
 //! - `learner config --print <file>`: a run config as it resolves, beside the defaults;
 //! - `learner acl --cluster <cluster.toml>`: the secured router's config with the access
 //!   control for every actor and robot of the cluster file;
-//! - `learner pubkey --key <file>`: the public key of a policy-signing key.
+//! - `learner pubkey --key <file>`: the public key of a policy-signing key;
+//! - `learner export --onnx <policy.safetensors> --out <policy.onnx>`: the deterministic
+//!   policy as an ONNX graph (`learner::onnx`).
 
 /// SIGINT / SIGTERM → finish the current iteration, checkpoint, write the final policy.
 #[path = "../../actor/src/stop.rs"]
@@ -150,6 +152,16 @@ enum Cmd {
         /// Output file (written atomically); default: standard output.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Export a policy file as ONNX: normalization, MLP, action mapping; the metadata JSON in
+    /// metadata_props (docs/policy_file.md).
+    Export {
+        /// The policy file to export.
+        #[arg(long)]
+        onnx: PathBuf,
+        /// Output file (written atomically).
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Print the public key (hex) of a policy-signing key file.
     Pubkey {
@@ -537,6 +549,19 @@ fn main() -> Result<()> {
                 }
                 None => print!("{text}"),
             }
+        }
+        Cmd::Export { onnx, out } => {
+            let p = deploy::policy::PolicyFile::load(&onnx)
+                .with_context(|| format!("loading {}", onnx.display()))?;
+            learner::onnx::export(&p, &out)?;
+            eprintln!(
+                "wrote {}: input {} [batch, {}], outputs {} and {} [batch, 12]",
+                out.display(),
+                learner::onnx::INPUT,
+                p.obs_mean.len(),
+                learner::onnx::OUTPUT_ACTION,
+                learner::onnx::mapped_output(p.meta.action_space)
+            );
         }
         Cmd::Pubkey { key } => {
             let s = broker::signing::PolicySigner::from_file(&key)?;

@@ -14,6 +14,7 @@ mod gae;
 mod grad_cosine;
 mod metrics_log;
 mod model_init;
+mod onnx_export;
 mod ops_simd;
 mod optim;
 mod policy_export;
