@@ -228,6 +228,10 @@ fn walks(s: &Secure, name: &str, run: &str, min_m: f64) -> Value {
             "9",
             "--policy-wait",
             "20",
+            // sim-a1's 1 kHz clock is a sleep loop on the same two loaded cores: a state
+            // 11 ms late is a scheduling hiccup here, not the hand-off under test.
+            "--state-timeout-ms",
+            "100",
         ],
     );
     let st = d.wait_exit(60).expect("deploy exits");
