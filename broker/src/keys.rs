@@ -91,6 +91,15 @@ impl RunKeys {
         })
     }
 
+    /// Keys with `*` in the run position: the same keys of every run on the router (what
+    /// the router's policy store and the ACL match on). Its `run_id()` is `*`.
+    pub fn every_run() -> Self {
+        Self {
+            run_id: "*".to_owned(),
+            prefix: format!("{ROOT}/*"),
+        }
+    }
+
     /// The run id these keys were built for.
     pub fn run_id(&self) -> &str {
         &self.run_id

@@ -28,7 +28,7 @@ use thiserror::Error;
 use zenoh::key_expr::KeyExpr;
 use zenoh::Wait;
 
-use crate::keys::{validate_id, ROOT};
+use crate::keys::{validate_id, RunKeys, ROOT};
 use crate::msg::{Codec, Limits, Policy, RejectCounters};
 use crate::session::SessionError;
 
@@ -82,10 +82,11 @@ impl Slot {
         }
     }
 
-    fn suffix(self) -> &'static str {
+    /// The key this slot answers on: `policy/final` or `policy/latest` of `keys`' run.
+    fn key(self, keys: &RunKeys) -> String {
         match self {
-            Slot::Final => "policy/final",
-            Slot::Latest => "policy/latest",
+            Slot::Final => keys.policy_final(),
+            Slot::Latest => keys.policy_latest(),
         }
     }
 }
@@ -207,6 +208,9 @@ impl PolicyStore {
             if validate_id(&run).is_err() || !entry.path().is_dir() {
                 continue;
             }
+            let Ok(keys) = RunKeys::new(&run) else {
+                continue;
+            };
             let mut e = RunEntry::default();
             for slot in [Slot::Final, Slot::Latest] {
                 let path = entry.path().join(slot.file());
@@ -215,7 +219,7 @@ impl PolicyStore {
                     Err(err) if err.kind() == std::io::ErrorKind::NotFound => continue,
                     Err(err) => return Err(io(&path)(err)),
                 };
-                let key = format!("{ROOT}/{run}/{}", slot.suffix());
+                let key = slot.key(&keys);
                 match check(&run, &key, &bytes, &store.rejects) {
                     Ok(version) => *e.slot(slot) = Some(Stored { version, bytes }),
                     Err(err) => {
@@ -267,8 +271,11 @@ impl PolicyStore {
         let mut g = self.lock();
         let mut replies = Vec::new();
         for (run, e) in g.iter_mut() {
+            let Ok(keys) = RunKeys::new(run) else {
+                continue;
+            };
             for slot in [Slot::Final, Slot::Latest] {
-                let key = format!("{ROOT}/{run}/{}", slot.suffix());
+                let key = slot.key(&keys);
                 let Ok(k) = KeyExpr::try_from(key.as_str()) else {
                     continue;
                 };
@@ -316,10 +323,8 @@ pub fn serve(
 ) -> Result<StoreHandles, SessionError> {
     let zerr = |e: zenoh::Error| SessionError::Zenoh(e.to_string());
     let mut subs = Vec::new();
-    for key in [
-        format!("{ROOT}/*/policy/final"),
-        format!("{ROOT}/*/policy/v/*"),
-    ] {
+    let every = RunKeys::every_run();
+    for key in [every.policy_final(), every.policy_versions()] {
         let store = store.clone();
         subs.push(
             session
@@ -341,10 +346,7 @@ pub fn serve(
         );
     }
     let mut queryables = Vec::new();
-    for key in [
-        format!("{ROOT}/*/policy/final"),
-        format!("{ROOT}/*/policy/latest"),
-    ] {
+    for key in [every.policy_final(), every.policy_latest()] {
         let store = store.clone();
         queryables.push(
             session
@@ -394,6 +396,10 @@ mod tests {
 
     #[test]
     fn keys_parse() {
+        let every = RunKeys::every_run();
+        assert_eq!(every.policy_final(), "cpgrl/*/policy/final");
+        assert_eq!(every.policy_versions(), "cpgrl/*/policy/v/*");
+        assert_eq!(every.policy_latest(), "cpgrl/*/policy/latest");
         assert_eq!(
             parse_policy_key("cpgrl/r1/policy/final"),
             Some(("r1", Slot::Final))
