@@ -49,11 +49,16 @@ pub enum Injection {
     },
     /// Change the velocity of every link (world frame, m/s).
     Push([f64; 3]),
+    /// Lift the trunk 0.2 m and hold it there, feet free (the robot hung on a strap).
+    Hang,
+    /// Put the hung robot down on its feet as a person would, legs guided under the
+    /// trunk: upright, joints at the spawn pose, the lowest foot on the ground, free.
+    Lower,
 }
 
 impl Injection {
     /// Parse a control line: `silence`, `resume`, `tip <roll> [pitch]`,
-    /// `qoffset <joint> <rad>`, `push <vx> <vy> <vz>`.
+    /// `qoffset <joint> <rad>`, `push <vx> <vy> <vz>`, `hang`, `lower`.
     pub fn parse(line: &str) -> Result<Self, String> {
         let mut it = line.split_whitespace();
         let word = it.next().ok_or("empty line")?;
@@ -85,9 +90,11 @@ impl Injection {
                 })
             }
             ("push", [x, y, z]) => Ok(Self::Push([*x, *y, *z])),
+            ("hang", []) => Ok(Self::Hang),
+            ("lower", []) => Ok(Self::Lower),
             _ => Err(format!(
                 "unknown control {line:?} (silence | resume | tip <roll> [pitch] | \
-                 qoffset <joint 0-11> <rad> | push <vx> <vy> <vz>)"
+                 qoffset <joint 0-11> <rad> | push <vx> <vy> <vz> | hang | lower)"
             )),
         }
     }
@@ -125,6 +132,11 @@ pub struct SimA1Options {
     pub foot_friction: f64,
     /// Physics settings (dt 1 ms by default).
     pub sim: SimConfig,
+    /// `footForce` reported as `offset + scale · |F|` per foot (FR, FL, RR, RL), like the
+    /// A1's uncalibrated sensors; scale 1, offset 0 (the default) report Newtons.
+    pub foot_force_scale: [f64; NUM_LEGS],
+    /// See `foot_force_scale`.
+    pub foot_force_offset: [f64; NUM_LEGS],
 }
 
 impl Default for SimA1Options {
@@ -133,6 +145,8 @@ impl Default for SimA1Options {
             spawn_q: NOMINAL_JOINT_POS,
             foot_friction: 0.8,
             sim: SimConfig::default(),
+            foot_force_scale: [1.0; NUM_LEGS],
+            foot_force_offset: [0.0; NUM_LEGS],
         }
     }
 }
@@ -169,6 +183,9 @@ pub struct SimA1 {
     q_offset: [f64; NUM_JOINTS],
     prev_vel_world: Option<[f64; 3]>,
     silent: bool,
+    foot_force_scale: [f64; NUM_LEGS],
+    foot_force_offset: [f64; NUM_LEGS],
+    spawn_q: [f64; NUM_JOINTS],
     /// Commands applied so far.
     pub commands: u64,
 }
@@ -196,6 +213,9 @@ impl SimA1 {
             q_offset: [0.0; NUM_JOINTS],
             prev_vel_world: None,
             silent: false,
+            foot_force_scale: opts.foot_force_scale,
+            foot_force_offset: opts.foot_force_offset,
+            spawn_q: opts.spawn_q,
             commands: 0,
         }
     }
@@ -228,6 +248,39 @@ impl SimA1 {
             }
             Injection::JointOffset { joint, offset } => self.q_offset[joint] = offset,
             Injection::Push(dv) => self.sim.push(0, dv),
+            Injection::Hang => {
+                let s = self.sim.robot_state(0);
+                let mut pos = s.base_pos;
+                pos[2] += 0.2;
+                let pose = BasePose {
+                    pos,
+                    quat: s.base_quat,
+                };
+                self.sim
+                    .reset_robot(0, &pose, &s.joint_pos, &[0.0; NUM_JOINTS]);
+                self.sim.set_base_fixed(0, true);
+                self.prev_vel_world = None;
+            }
+            Injection::Lower => {
+                let s = self.sim.robot_state(0);
+                let kin = LegKinematics::new(LegGeometry::a1());
+                let q = self.spawn_q;
+                let lowest = (0..NUM_LEGS)
+                    .map(|l| kin.fk_trunk(l, [q[3 * l], q[3 * l + 1], q[3 * l + 2]])[2])
+                    .fold(f64::INFINITY, f64::min);
+                let yaw = rpy_from_quat(s.base_quat)[2];
+                let pose = BasePose {
+                    pos: [
+                        s.base_pos[0],
+                        s.base_pos[1],
+                        -lowest + kin.geom.foot_radius + 0.002,
+                    ],
+                    quat: quat_from_rpy(0.0, 0.0, yaw),
+                };
+                self.sim.set_base_fixed(0, false);
+                self.sim.reset_robot(0, &pose, &q, &[0.0; NUM_JOINTS]);
+                self.prev_vel_world = None;
+            }
         }
     }
 
@@ -291,7 +344,9 @@ impl SimA1 {
         for leg in 0..NUM_LEGS {
             let f = s.foot_force[leg];
             let n = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
-            let raw = n.round().clamp(0.0, i16::MAX as f64) as i16;
+            let raw = (self.foot_force_offset[leg] + self.foot_force_scale[leg] * n)
+                .round()
+                .clamp(0.0, i16::MAX as f64) as i16;
             st.foot_force[leg] = raw;
             st.foot_force_est[leg] = raw;
         }

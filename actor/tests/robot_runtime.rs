@@ -454,14 +454,17 @@ fn shipped_policies_through_the_runtime_table() {
     ];
     for (file, commands) in runs {
         let omni = file.starts_with("omni");
-        // The loops each policy can use: yaw only, and the axes it was trained on.
-        let loops: [&str; 3] = if omni {
-            ["", "0,0,1", "1,1,1"]
+        // The loops each policy can use: the axes it was trained to follow (the runtime
+        // refuses a yaw loop on a forward-only policy, trained with ωz* = 0).
+        let loops: &[&str] = if omni {
+            &["", "0,0,1", "1,1,1"]
+        } else if file.starts_with("forward_minimal") {
+            &[""] // trained at vx* = 0.5 only
         } else {
-            ["", "0,0,1", "1,0,0"]
+            &["", "1,0,0"]
         };
         for &c in commands {
-            for l in loops {
+            for &l in loops {
                 let fb =
                     (!l.is_empty()).then(|| deploy::feedback::FeedbackConfig::parse(l).unwrap());
                 let (v, fell, trs) = walk_shipped(file, c, fb);

@@ -109,6 +109,7 @@ impl DeployProc {
     fn spawn(args: &[String]) -> Self {
         let mut child = Command::new(deploy_bin())
             .arg("run")
+            .arg("--uncalibrated") // sim-a1 reports Newtons
             .args(args)
             .env("RUST_LOG", "info,zenoh=warn")
             .env("NO_COLOR", "1")

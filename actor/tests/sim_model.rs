@@ -20,7 +20,7 @@ fn urdf_matches_deploy_model() {
     assert_eq!(m.links.len(), 13);
     assert_eq!(m.joints.len(), 12);
     assert!(
-        close(m.total_mass(), 13.741, 1e-4),
+        close(m.total_mass(), deploy::model::A1_MASS_KG, 1e-4),
         "mass {}",
         m.total_mass()
     );

@@ -22,8 +22,9 @@
 //! | `stop`, `q`, a line of spaces, an empty line | operator stop → Damping |
 //! | `quit` | stop and end the process |
 //!
-//! Every value is clamped to [`CommandLimits`] (the trained ranges) by
-//! [`CommandLimits::clamp`]; the runtime applies it before use.
+//! Every value is clamped to [`CommandLimits`] by [`CommandLimits::clamp`] before use: the
+//! policy file's trained box (`trained_for`, [`CommandLimits::for_policy`]) within the
+//! runtime's own limits; a file without `trained_for` gets the defaults.
 
 use broker::RobotCommand;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -117,8 +118,8 @@ pub struct CommandLimits {
 
 impl Default for CommandLimits {
     /// The paper's omnidirectional ranges (vx, vy, ωz ∈ [−1, 1]) and the documented
-    /// defaults h ∈ [0.17, 0.32] m, g_c ∈ [0.0, 0.12] m (the policy file format has no
-    /// field for these ranges yet).
+    /// defaults h ∈ [0.17, 0.32] m, g_c ∈ [0.0, 0.12] m: the box for a policy file that
+    /// does not say what it was trained for.
     fn default() -> Self {
         Self {
             vx: [-1.0, 1.0],
@@ -130,7 +131,55 @@ impl Default for CommandLimits {
     }
 }
 
+/// Axis names of the velocity command, in order.
+pub const VELOCITY_AXES: [&str; 3] = ["vx", "vy", "yaw_rate"];
+
 impl CommandLimits {
+    /// The box a policy was trained for (its `trained_for`), or `None` when the file does
+    /// not say.
+    pub fn trained(meta: &crate::policy::PolicyMeta) -> Option<Self> {
+        meta.trained_for.as_ref().map(|t| Self {
+            vx: t.vx,
+            vy: t.vy,
+            yaw_rate: t.yaw_rate,
+            h: t.h,
+            g_c: t.g_c,
+        })
+    }
+
+    /// The limits to run `meta`'s policy with: its trained box within `self`, or `self`
+    /// when the file does not say what it was trained for.
+    pub fn for_policy(&self, meta: &crate::policy::PolicyMeta) -> Self {
+        Self::trained(meta).map_or(*self, |t| self.intersect(&t))
+    }
+
+    /// Both boxes at once, per range; where they do not overlap, the point of `other`
+    /// nearest to `self`'s range (so the result always lies in `other`).
+    pub fn intersect(&self, other: &Self) -> Self {
+        let i = |a: [f64; 2], b: [f64; 2]| {
+            let (lo, hi) = (a[0].max(b[0]), a[1].min(b[1]));
+            if lo <= hi {
+                [lo, hi]
+            } else {
+                let p = if a[1] < b[0] { b[0] } else { b[1] };
+                [p, p]
+            }
+        };
+        Self {
+            vx: i(self.vx, other.vx),
+            vy: i(self.vy, other.vy),
+            yaw_rate: i(self.yaw_rate, other.yaw_rate),
+            h: i(self.h, other.h),
+            g_c: i(self.g_c, other.g_c),
+        }
+    }
+
+    /// The velocity axes (vx, vy, ωz) whose range is a single value: a policy trained so
+    /// never saw that command change, and cannot follow it (no command feedback there).
+    pub fn fixed_axes(&self) -> [bool; 3] {
+        [self.vx, self.vy, self.yaw_rate].map(|[lo, hi]| lo == hi)
+    }
+
     /// Clamp a velocity command (vx, vy, ωz) into the ranges.
     pub fn clamp_velocity(&self, [x, y, w]: [f64; 3]) -> [f64; 3] {
         [

@@ -23,15 +23,17 @@
 //! - [`estimator`]: base-velocity Kalman filter (IMU + leg kinematics);
 //! - [`command`]: operator commands (velocity, h, g_c, requests) and their sources;
 //! - [`feedback`]: the optional outer integral loop on the velocity command;
+//! - [`calibration`]: the per-robot foot-force calibration (raw `footForce` → N, contact);
 //! - [`signing`]: Ed25519 policy signatures;
 //! - [`runlog`]: the per-run MCAP log written off the real-time thread;
 //! - [`net`]: the zenoh link (signed policy subscription, the command key).
 //!
-//! Everything except [`a1::driver`], [`runtime`], [`runlog`], [`signing`], [`net`] and
-//! [`command::stdin_commands`] is pure logic without I/O and without allocation per tick.
+//! Everything except [`a1::driver`], [`runtime`], [`runlog`], [`signing`], [`net`],
+//! the file functions of [`calibration`] and [`command::stdin_commands`] is pure logic without I/O and without allocation per tick.
 
 pub mod a1;
 pub mod action;
+pub mod calibration;
 pub mod command;
 pub mod controller;
 pub mod coupled;

@@ -1,8 +1,10 @@
 //! `deploy`: the robot process and its tools.
 //!
 //! `deploy run --policy p.safetensors --pubkey key.pub [--robot 192.168.123.10:8007]
-//! [--local-port 8080] [--dry-run] [--log run.mcap] [--autostart]` runs the 1 kHz / 100 Hz
-//! loop on the A1 (`deploy::runtime`). Operator commands on stdin, one per line:
+//! [--local-port 8080] [--dry-run] [--log run.mcap] [--autostart] [--realtime
+//! [--rt-priority 80] [--rt-cpu N]]` runs the 1 kHz / 100 Hz loop on the A1
+//! (`deploy::runtime`; `--realtime`: SCHED_FIFO, mlockall, absolute-deadline sleeps,
+//! `deploy::runtime::realtime`). Operator commands on stdin, one per line:
 //! `stand`, `walk`, `passive`, `stop` (or `q`, or an empty/space line), `quit`,
 //! `v vx vy wz`, `h m`, `gc m`. Ctrl-C is an operator stop followed by exit. The robot
 //! refuses a policy whose signature (`<policy>.sig`, Ed25519) or SHA-256 fails;
@@ -20,6 +22,13 @@
 //! the reason and counted in the final JSON line (`"zenoh"`).
 //!
 //! Logs go to stderr (`RUST_LOG`, default `info`); stdout carries the JSON results.
+//!
+//! Contacts: `deploy run` needs the robot's foot-force calibration (`--calibration
+//! keys/a1.contacts.toml`, checked against `--robot-id`) or `--uncalibrated` (the raw
+//! values taken as Newtons: rehearsals against `sim-a1`; logged loudly).
+//! `deploy calibrate --policy p.safetensors … --out keys/a1.contacts.toml` measures it:
+//! the feet unloaded in Passive (robot hung), then loaded after the stand-up ramp
+//! (`deploy::calibration`), each step after Enter on stdin (`--yes`: no prompts).
 //!
 //! `deploy keygen --out key` writes `key` (secret seed, 0600) and `key.pub`;
 //! `deploy sign --key key --policy p.safetensors` writes `p.safetensors.sig`.
@@ -73,6 +82,9 @@ enum Cmd {
     },
     /// Run a policy on the robot (or a simulated one).
     Run(Box<RunArgs>),
+    /// Measure the robot's foot-force calibration (unloaded in Passive, then standing) and
+    /// write it for `deploy run --calibration`.
+    Calibrate(Box<CalibrateArgs>),
     /// Generate an Ed25519 key pair for signing policies.
     Keygen {
         /// Secret key path (`<out>.pub` gets the public key).
@@ -197,6 +209,75 @@ struct RunArgs {
     /// in 1/s, e.g. `0,0,1` (yaw rate only) or `1,1,1` (docs/results.md, section 2d).
     #[arg(long = "command-feedback", value_name = "K_VX,K_VY,K_YAW[,B_MAX]")]
     command_feedback: Option<String>,
+    /// The robot's foot-force calibration (`deploy calibrate`; its robot id must be
+    /// `--robot-id`). Required unless `--uncalibrated` or `--dry-run`.
+    #[arg(long, conflicts_with = "uncalibrated")]
+    calibration: Option<PathBuf>,
+    /// Take the raw foot forces as Newtons (contact above 20): only for `sim-a1`, which
+    /// reports Newtons. Logged loudly.
+    #[arg(long)]
+    uncalibrated: bool,
+    /// Real-time mode: SCHED_FIFO, locked memory, absolute-deadline sleeps with a short
+    /// spin (docs/deploy.md, "Real-time mode"). Where the OS refuses it: one log line and
+    /// normal mode; the final JSON line's `"realtime"` says which mode ran.
+    #[arg(long)]
+    realtime: bool,
+    /// SCHED_FIFO priority of the 1 kHz thread with `--realtime` (the policy thread runs
+    /// 10 below).
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
+    rt_priority: i32,
+    /// Pin the 1 kHz thread to this CPU with `--realtime`.
+    #[arg(long)]
+    rt_cpu: Option<usize>,
+    /// Spin before each 1 kHz deadline with `--realtime` (µs).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=1000))]
+    rt_spin_us: u32,
+}
+
+#[derive(clap::Args)]
+struct CalibrateArgs {
+    /// Policy file: its standing pose and gains are used to stand up.
+    #[arg(long)]
+    policy: PathBuf,
+    /// Public key that signed the policy.
+    #[arg(long)]
+    pubkey: Option<PathBuf>,
+    /// Skip the signature check (rehearsal only; loudly logged).
+    #[arg(long)]
+    insecure_no_signature: bool,
+    /// Robot id written into the file (`deploy run --robot-id`).
+    #[arg(long, default_value = "a1")]
+    robot_id: String,
+    /// Output file (written atomically), e.g. `keys/a1.contacts.toml`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seconds averaged for each reading.
+    #[arg(long, default_value_t = 2.0)]
+    seconds: f64,
+    /// Seconds to wait after the stand-up ramp before measuring.
+    #[arg(long, default_value_t = 1.0)]
+    settle_s: f64,
+    /// Contact threshold in Newtons, written as each foot's raw equivalent.
+    #[arg(long, default_value_t = deploy::calibration::CONTACT_THRESHOLD_N)]
+    threshold_n: f64,
+    /// Do not wait for Enter between the steps.
+    #[arg(long)]
+    yes: bool,
+    /// Robot low-level address.
+    #[arg(long, default_value = "192.168.123.10:8007")]
+    robot: SocketAddr,
+    /// Local UDP port.
+    #[arg(long, default_value_t = 8080)]
+    local_port: u16,
+    /// Local address to bind.
+    #[arg(long, default_value = "0.0.0.0")]
+    local_ip: std::net::IpAddr,
+    /// Stand-up ramp (s).
+    #[arg(long, default_value_t = 2.0)]
+    stand_up_s: f64,
+    /// Largest LowState age before damping (ms).
+    #[arg(long, default_value_t = 10.0)]
+    state_timeout_ms: f64,
 }
 
 /// `deploy inspect`'s output line (a struct, so the keys keep this order).
@@ -364,6 +445,7 @@ fn run(a: RunArgs) -> Result<()> {
         .map(deploy::feedback::FeedbackConfig::parse)
         .transpose()
         .context("--command-feedback")?;
+    let contacts = contact_sensing(&a)?;
     let log = match &a.log {
         Some(p) => Some(RunLog::create(p, 8192).with_context(|| format!("log {}", p.display()))?),
         None => None,
@@ -429,8 +511,16 @@ fn run(a: RunArgs) -> Result<()> {
         autostart: a.autostart,
         max_seconds: a.seconds,
         feedback,
+        contacts,
+        realtime: a.realtime.then_some(runtime::RealtimeRequest {
+            priority: a.rt_priority,
+            cpu: a.rt_cpu,
+            lock_memory: true,
+            spin_us: a.rt_spin_us,
+        }),
         ..RuntimeConfig::default()
     };
+    let sensing = cfg.contacts.name();
     cfg.safety.max_tilt = a.max_tilt;
     cfg.safety.state_timeout_s = a.state_timeout_ms * 1e-3;
     cfg.safety.policy_timeout_periods = a.policy_timeout_periods;
@@ -486,6 +576,7 @@ fn run(a: RunArgs) -> Result<()> {
             "tick_period_us": {"p50": t.period.quantile(0.5), "p99": t.period.quantile(0.99), "max": t.period.max()},
             "inference_us": {"p50": report.inference.quantile(0.5), "p99": report.inference.quantile(0.99)},
             "final_mode": report.mode.name(),
+            "realtime": report.realtime_json(),
             "transitions": report.transitions.iter().map(|t| t.to_string()).collect::<Vec<_>>(),
             "driver": format!("{:?}", report.driver),
             "log_messages": summary.map(|s| s.messages),
@@ -493,7 +584,179 @@ fn run(a: RunArgs) -> Result<()> {
             "policy_version": report.policy_version,
             "policy_final": policy_final,
             "policy_loads": report.policy_loads,
+            "contacts": {
+                "sensing": sensing,
+                "stance_fraction": t.stance_fraction(),
+                "est_vx_mean": t.est_vx_mean(),
+                "policy_ticks": t.policy_ticks,
+            },
             "zenoh": zenoh,
+        })
+    );
+    Ok(())
+}
+
+/// The contact sensing `deploy run` may use: a calibration for this robot, or the raw
+/// values with `--uncalibrated` (or `--dry-run`, which sends nothing).
+fn contact_sensing(a: &RunArgs) -> Result<deploy::calibration::ContactSensing> {
+    use deploy::calibration::{ContactCalibration, ContactSensing};
+    match (&a.calibration, a.uncalibrated) {
+        (Some(p), _) => {
+            let c = ContactCalibration::load(p, &a.robot_id)
+                .with_context(|| format!("--calibration {}", p.display()))?;
+            tracing::info!(file = %p.display(), offset = ?c.offset, threshold = ?c.threshold, "contact calibration");
+            Ok(ContactSensing::Calibrated(c))
+        }
+        (None, true) => {
+            tracing::warn!(
+                "UNCALIBRATED CONTACTS: the raw foot forces are taken as Newtons (contact above {} N). Right for sim-a1 only; on a real A1 run `deploy calibrate` first",
+                deploy::calibration::CONTACT_THRESHOLD_N
+            );
+            Ok(ContactSensing::default())
+        }
+        (None, false) if a.dry_run => Ok(ContactSensing::default()),
+        (None, false) => anyhow::bail!(
+            "no contact calibration for robot {id:?}: measure one with `deploy calibrate --robot-id {id} --out keys/{id}.contacts.toml …` and pass --calibration keys/{id}.contacts.toml, or pass --uncalibrated for a rehearsal against sim-a1",
+            id = a.robot_id
+        ),
+    }
+}
+
+/// Wait for Enter (unless `yes`), after saying what to do.
+fn prompt(yes: bool, what: &str) -> Result<()> {
+    eprintln!("{what}");
+    if !yes {
+        eprintln!("  press Enter to continue (Ctrl-C aborts)");
+        let mut line = String::new();
+        std::io::stdin().read_line(&mut line)?;
+    }
+    Ok(())
+}
+
+/// Mean and standard deviation of each foot's raw reading over `seconds` of new LowStates,
+/// failing if the mode leaves `mode` meanwhile.
+fn sample_feet(
+    shared: &runtime::Shared,
+    seconds: f64,
+    mode: deploy::safety::Mode,
+) -> Result<([f64; 4], [f64; 4])> {
+    let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(seconds);
+    let (mut n, mut sum, mut sq) = (0u64, [0.0f64; 4], [0.0f64; 4]);
+    let mut last = None;
+    while std::time::Instant::now() < end {
+        anyhow::ensure!(
+            !CTRL_C.load(std::sync::atomic::Ordering::SeqCst),
+            "interrupted"
+        );
+        let s = shared.status();
+        anyhow::ensure!(
+            s.mode == mode,
+            "the robot left {} while measuring (now {})",
+            mode.name(),
+            s.mode.name()
+        );
+        if last != Some(s.state_tick) {
+            last = Some(s.state_tick);
+            n += 1;
+            for i in 0..4 {
+                sum[i] += s.foot_force_raw[i];
+                sq[i] += s.foot_force_raw[i] * s.foot_force_raw[i];
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_micros(500));
+    }
+    anyhow::ensure!(
+        n >= 10,
+        "only {n} LowStates in {seconds} s: is the robot streaming?"
+    );
+    let mean = sum.map(|s| s / n as f64);
+    let std = std::array::from_fn(|i| (sq[i] / n as f64 - mean[i] * mean[i]).max(0.0).sqrt());
+    Ok((mean, std))
+}
+
+fn calibrate(a: CalibrateArgs) -> Result<()> {
+    use deploy::calibration::ContactCalibration;
+    use deploy::command::{ChannelCommands, Command};
+    use deploy::safety::Mode;
+    anyhow::ensure!(
+        a.seconds.is_finite() && a.seconds > 0.0,
+        "--seconds must be positive"
+    );
+    let (policy, _) = load_policy(&a.policy, a.pubkey.as_deref(), a.insecure_no_signature)
+        .with_context(|| format!("refusing policy {}", a.policy.display()))?;
+    install_sigint();
+    let local = SocketAddr::new(a.local_ip, a.local_port);
+    let driver =
+        UdpDriver::new(a.robot, local).with_context(|| format!("UDP {local} → {}", a.robot))?;
+    let (tx, cmds) = ChannelCommands::new();
+    let mut cfg = RuntimeConfig::default();
+    cfg.safety.state_timeout_s = a.state_timeout_ms * 1e-3;
+    cfg.safety.stand_up_s = a.stand_up_s;
+    let hz = policy.meta.control.policy_hz;
+    let (rt, worker, shared) = runtime::build(driver, &policy, Box::new(cmds), cfg, None)?;
+    watch_ctrl_c(shared.clone());
+    let (measured, report) = std::thread::scope(|scope| {
+        let robot = scope.spawn(|| rt.run(worker, hz));
+        let measured = (|| -> Result<ContactCalibration> {
+            let t0 = std::time::Instant::now();
+            while shared.status().state_tick == 0 {
+                anyhow::ensure!(
+                    t0.elapsed().as_secs_f64() < 5.0,
+                    "no LowState from {} within 5 s",
+                    a.robot
+                );
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            prompt(
+                a.yes,
+                "step 1/2: the robot is in Passive (damping). Hang it with its feet free (or lay it down, legs folded, feet unloaded).",
+            )?;
+            let (offset, offset_std) = sample_feet(&shared, a.seconds, Mode::Passive)?;
+            eprintln!("unloaded: {offset:.1?} (std {offset_std:.2?})");
+            prompt(
+                a.yes,
+                "step 2/2: put the robot on the ground on its feet, clear around it; it stands up next.",
+            )?;
+            tx.send(Command::Stand)?;
+            let wait = a.stand_up_s + a.settle_s;
+            let t0 = std::time::Instant::now();
+            while t0.elapsed().as_secs_f64() < wait {
+                let m = shared.status().mode;
+                anyhow::ensure!(
+                    m == Mode::StandUp || t0.elapsed().as_secs_f64() < 0.2,
+                    "the robot did not stand (mode {}): see the log above",
+                    m.name()
+                );
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            let (loaded, loaded_std) = sample_feet(&shared, a.seconds, Mode::StandUp)?;
+            eprintln!("standing: {loaded:.1?} (std {loaded_std:.2?})");
+            Ok(ContactCalibration::from_readings(
+                &a.robot_id,
+                offset,
+                offset_std,
+                loaded,
+                a.threshold_n,
+            )?)
+        })();
+        let _ = tx.send(Command::Quit);
+        (measured, robot.join())
+    });
+    let report = report.map_err(|_| anyhow::anyhow!("the robot thread panicked"))?;
+    let c = measured?;
+    c.write_atomic(&a.out)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "{}",
+        serde_json::json!({
+            "calibration": a.out,
+            "robot_id": c.robot_id,
+            "offset": c.offset,
+            "offset_std": c.offset_std,
+            "loaded": c.loaded,
+            "threshold": c.threshold,
+            "standing_load_n": c.standing_load_n,
+            "final_mode": report.mode.name(),
         })
     );
     Ok(())
@@ -566,6 +829,7 @@ fn main() -> Result<()> {
             println!("{}", serde_json::to_string(&line)?);
         }
         Cmd::Run(a) => run(*a)?,
+        Cmd::Calibrate(a) => calibrate(*a)?,
         Cmd::Keygen { out } => {
             let key = signing::generate_key()?;
             let pubp = signing::write_keypair(&key, &out)

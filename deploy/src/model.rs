@@ -29,6 +29,10 @@ pub const SIDE_SIGN: [f64; NUM_LEGS] = [-1.0, 1.0, -1.0, 1.0];
 /// Front/rear sign per leg: +1 front, −1 rear.
 pub const FRONT_SIGN: [f64; NUM_LEGS] = [1.0, 1.0, -1.0, -1.0];
 
+/// Total mass of the A1 as `configs/robots/a1.urdf` describes it (kg; checked against
+/// the URDF by `actor`'s robot-model tests).
+pub const A1_MASS_KG: f64 = 13.741;
+
 /// Torque limit of every A1 joint (N·m).
 pub const TORQUE_LIMIT: f64 = 33.5;
 /// Velocity limit of every A1 joint (rad/s).

@@ -10,5 +10,8 @@ mod policy_file;
 mod policy_mlp;
 mod policy_reload;
 mod policy_signing;
+#[cfg(target_os = "linux")]
+mod runtime_realtime;
 mod safety_fsm;
+mod trained_box;
 mod zenoh_link;

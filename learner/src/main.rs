@@ -14,7 +14,10 @@
 //!   control for every actor and robot of the cluster file;
 //! - `learner pubkey --key <file>`: the public key of a policy-signing key;
 //! - `learner export --onnx <policy.safetensors> --out <policy.onnx>`: the deterministic
-//!   policy as an ONNX graph (`learner::onnx`).
+//!   policy as an ONNX graph (`learner::onnx`);
+//! - `learner annotate --config <run.toml> <policy.safetensors>`: write what the run config
+//!   trained the policy for (`trained_for`: command box, h and g_c ranges, randomization)
+//!   into a file that lacks it; the tensors are unchanged.
 
 /// SIGINT / SIGTERM → finish the current iteration, checkpoint, write the final policy.
 #[path = "../../actor/src/stop.rs"]
@@ -162,6 +165,18 @@ enum Cmd {
         /// Output file (written atomically).
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Write `trained_for` (command box, h/g_c ranges, randomization) from the run config
+    /// that trained the policy into its file; tensors and their sha256 are unchanged.
+    Annotate {
+        /// The run config the policy was trained with.
+        #[arg(long)]
+        config: PathBuf,
+        /// The policy file.
+        policy: PathBuf,
+        /// Output file (written atomically); default: the policy file itself.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Print the public key (hex) of a policy-signing key file.
     Pubkey {
@@ -561,6 +576,42 @@ fn main() -> Result<()> {
                 p.obs_mean.len(),
                 learner::onnx::OUTPUT_ACTION,
                 learner::onnx::mapped_output(p.meta.action_space)
+            );
+        }
+        Cmd::Annotate {
+            config,
+            policy,
+            out,
+        } => {
+            let cfg = TrainConfig::from_file(&config)
+                .with_context(|| format!("loading {}", config.display()))?;
+            let mut p = deploy::policy::PolicyFile::load(&policy)
+                .with_context(|| format!("loading {}", policy.display()))?;
+            let layout = actor::config::policy_layout(&cfg.env);
+            if layout.terms() != p.meta.observation.as_slice() {
+                anyhow::bail!(
+                    "{} trains another observation layout than {} has: not its run config",
+                    config.display(),
+                    policy.display()
+                );
+            }
+            let expected = learner::train::policy_meta(&cfg.env, &layout);
+            if expected.action_space != p.meta.action_space {
+                anyhow::bail!(
+                    "{} trains action space {:?}, {} is {:?}",
+                    config.display(),
+                    expected.action_space,
+                    policy.display(),
+                    p.meta.action_space
+                );
+            }
+            p.meta.trained_for = expected.trained_for;
+            let out = out.unwrap_or(policy);
+            p.write_atomic(&out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "{}",
+                serde_json::json!({"wrote": out, "trained_for": p.meta.trained_for})
             );
         }
         Cmd::Pubkey { key } => {

@@ -24,7 +24,7 @@ use zenoh::Wait;
 /// zenoh training path's arithmetic changes it (re-record it only for an intended change,
 /// and say so in the commit).
 const GOLDEN_POLICY_SHA256: &str =
-    "3090fe4ad41fc807553bc832cbb337be32d0d4e80629f1381bfea43fd531626a";
+    "34ae7a716ad591cd3043ddc10d94fe45d80a7af17dda7329e32dc27ca55c1826";
 
 const ENVS_PER_CHUNK: u32 = 16;
 const CHUNKS_PER_BATCH: usize = 2;

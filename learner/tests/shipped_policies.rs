@@ -15,6 +15,37 @@ fn shipped(name: &str) -> PolicyFile {
     PolicyFile::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// Every shipped policy says what it was trained for (`trained_for`), exactly what its run
+/// config gives (`configs/policies/README.md` names the config of each).
+#[test]
+fn shipped_policies_carry_their_trained_box() {
+    for (file, config) in [
+        ("forward_full.safetensors", "forward_cpu.toml"),
+        ("forward_medium.safetensors", "forward_medium_cpu.toml"),
+        ("forward_full_rand.safetensors", "forward_rand_cpu.toml"),
+        ("forward_minimal.safetensors", "forward_minimal_cpu.toml"),
+        ("jointpd_special.safetensors", "jointpd_special_cpu.toml"),
+        ("omni_full.safetensors", "omni_drift_cpu.toml"),
+    ] {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/train")
+            .join(config);
+        let cfg = learner::runner::TrainConfig::from_file(&path).expect("config");
+        let want = learner::train::artifacts::trained_for(&cfg.env);
+        assert_eq!(shipped(file).meta.trained_for, Some(want), "{file}");
+    }
+    let omni = shipped("omni_full.safetensors").meta.trained_for.unwrap();
+    assert_eq!((omni.vx, omni.yaw_rate), ([-1.0, 1.0], [-1.0, 1.0]));
+    let fwd = shipped("forward_full.safetensors")
+        .meta
+        .trained_for
+        .unwrap();
+    assert_eq!(
+        (fwd.vx, fwd.vy, fwd.yaw_rate),
+        ([0.2, 1.0], [0.0; 2], [0.0; 2])
+    );
+}
+
 /// Evaluate with `spec` on the default environment and print the table row.
 fn run(policy: &PolicyFile, spec: EvalSpec) -> EvalResult {
     let (r, _) = eval::evaluate(policy, &EnvConfig::default(), &spec).expect("eval");

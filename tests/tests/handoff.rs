@@ -184,6 +184,8 @@ impl Secure {
     fn deploy(&self, name: &str, role: Option<&str>, run: &str, extra: &[&str]) -> Proc {
         let mut a = args(&[
             "run",
+            // sim-a1 reports Newtons.
+            "--uncalibrated",
             "--zenoh",
             &self.endpoint,
             "--run",

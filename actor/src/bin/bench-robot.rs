@@ -1,16 +1,25 @@
-//! `bench-robot [--seconds 10] [--hidden 512,256,128]`: the robot runtime against the
+//! `bench-robot [--seconds 10] [--hidden 512,256,128] [--mode both|normal|realtime]
+//! [--rt-priority 80] [--rt-cpu N] [--rt-spin-us 50]`: the robot runtime against the
 //! simulated A1 over UDP on 127.0.0.1 (spawns the sibling `sim-a1 --lockstep` binary on an
-//! ephemeral port), autostart (stand up 2 s, then a random-weight policy on the full
-//! observation space). Prints ONE JSON line: 1 kHz tick period p50/p99/max, overruns,
-//! tick work p50/p99, inference p50/p99 (µs).
+//! ephemeral port, a fresh one per measurement), autostart (stand up 2 s, then a
+//! random-weight policy on the full observation space).
+//!
+//! `--mode both` (the default) measures `--seconds` in normal mode, then `--seconds` in
+//! real-time mode (`deploy::runtime::realtime`: SCHED_FIFO, mlockall, absolute-deadline
+//! sleeps), and prints ONE JSON line with both results side by side under `"normal"` and
+//! `"realtime"` and `p99_ratio_realtime_vs_normal`. Each result: 1 kHz tick period
+//! p50/p99/max, overruns, tick work p50/p99/max, inference p50/p99 (µs), final FSM mode and
+//! the `"realtime"` object saying which mode actually ran (a refused real-time request runs
+//! in normal mode and says why). `--mode normal` or `--mode realtime` measures one mode and
+//! prints that result's fields at the top level of the line.
 
 use anyhow::{Context, Result};
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 use deploy::a1::UdpDriver;
 use deploy::command::NoCommands;
 use deploy::obs::ObsSpace;
 use deploy::policy::{ActionSpace, PolicyFile, PolicyMeta};
-use deploy::runtime::{self, RuntimeConfig};
+use deploy::runtime::{self, RealtimeRequest, RuntimeConfig};
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::process::{Command, Stdio};
@@ -23,6 +32,25 @@ struct Args {
     /// Hidden layer sizes.
     #[arg(long, default_value = "512,256,128", value_delimiter = ',')]
     hidden: Vec<usize>,
+    /// Which scheduling to measure (`both`: normal, then real-time, `--seconds` each).
+    #[arg(long, value_enum, default_value = "both")]
+    mode: Mode,
+    /// SCHED_FIFO priority of the 1 kHz thread in real-time mode.
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
+    rt_priority: i32,
+    /// Pin the 1 kHz thread to this CPU in real-time mode.
+    #[arg(long)]
+    rt_cpu: Option<usize>,
+    /// Spin before each 1 kHz deadline in real-time mode (µs).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=1000))]
+    rt_spin_us: u32,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Mode {
+    Both,
+    Normal,
+    Realtime,
 }
 
 fn policy(hidden: &[usize]) -> PolicyFile {
@@ -70,6 +98,49 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let a = Args::parse();
+    let rt = RealtimeRequest {
+        priority: a.rt_priority,
+        cpu: a.rt_cpu,
+        lock_memory: true,
+        spin_us: a.rt_spin_us,
+    };
+    let head = serde_json::json!({
+        "bench": "robot_runtime_vs_sim_a1_udp",
+        "seconds": a.seconds,
+        "hidden": a.hidden,
+    });
+    let mut line = head.as_object().cloned().context("head")?;
+    match a.mode {
+        Mode::Both => {
+            let (normal, normal_p99) = measure(&a, None)?;
+            let (realtime, realtime_p99) = measure(&a, Some(rt))?;
+            line.insert("mode".into(), "both".into());
+            let ran = realtime["realtime"]["mode"].clone();
+            line.insert("normal".into(), normal);
+            line.insert("realtime".into(), realtime);
+            line.insert("realtime_actual_mode".into(), ran);
+            line.insert(
+                "p99_ratio_realtime_vs_normal".into(),
+                serde_json::json!((normal_p99 > 0.0).then_some(realtime_p99 / normal_p99)),
+            );
+        }
+        Mode::Normal | Mode::Realtime => {
+            let req = (a.mode == Mode::Realtime).then_some(rt);
+            let (result, _) = measure(&a, req)?;
+            line.insert(
+                "mode".into(),
+                if req.is_some() { "realtime" } else { "normal" }.into(),
+            );
+            line.extend(result.as_object().cloned().context("result")?);
+        }
+    }
+    println!("{}", serde_json::Value::Object(line));
+    Ok(())
+}
+
+/// One measurement of `--seconds` against a fresh `sim-a1 --lockstep` (`rt`: real-time
+/// mode requested). Returns the result object and its tick-period p99 (µs).
+fn measure(a: &Args, rt: Option<RealtimeRequest>) -> Result<(serde_json::Value, f64)> {
     let exe = std::env::current_exe()?.with_file_name("sim-a1");
     let mut child = Command::new(&exe)
         .args(["--bind", "127.0.0.1:0", "--lockstep"])
@@ -91,19 +162,17 @@ fn main() -> Result<()> {
     let cfg = RuntimeConfig {
         autostart: true,
         max_seconds: Some(a.seconds),
+        realtime: rt,
         ..RuntimeConfig::default()
     };
-    let (rt, worker, _shared) = runtime::build(driver, &p, Box::new(NoCommands), cfg, None)?;
-    let report = rt.run(worker, p.meta.control.policy_hz);
+    let (robot, worker, _shared) = runtime::build(driver, &p, Box::new(NoCommands), cfg, None)?;
+    let report = robot.run(worker, p.meta.control.policy_hz);
     let _ = child.kill();
     let _ = child.wait();
     let t = &report.ticks;
-    println!(
-        "{}",
+    let p99 = t.period.quantile(0.99);
+    Ok((
         serde_json::json!({
-            "bench": "robot_runtime_vs_sim_a1_udp",
-            "seconds": a.seconds,
-            "hidden": a.hidden,
             "ticks": t.ticks,
             "overruns": t.overruns,
             "tick_period_us": {"p50": t.period.quantile(0.5), "p99": t.period.quantile(0.99), "max": t.period.max()},
@@ -111,7 +180,8 @@ fn main() -> Result<()> {
             "inference_us": {"p50": report.inference.quantile(0.5), "p99": report.inference.quantile(0.99), "n": report.inference.count()},
             "final_mode": report.mode.name(),
             "transitions": report.transitions.iter().map(|t| t.to_string()).collect::<Vec<_>>(),
-        })
-    );
-    Ok(())
+            "realtime": report.realtime_json(),
+        }),
+        p99,
+    ))
 }

@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! sim-a1 [--bind 127.0.0.1:8007] [--lockstep] [--truth-every N] [--friction 0.8]
+//!        [--foot-force-scale S[,S,S,S]] [--foot-force-offset O[,O,O,O]]
 //! ```
 //!
 //! - Receives 610-byte LowCmd datagrams, answers the sender with 771-byte LowState.
@@ -12,13 +13,18 @@
 //! - **`--lockstep`**: exactly one physics step per received command, answered at once —
 //!   deterministic, and as fast as the client sends (tests).
 //! - Before the first command the motors are idle (no torque).
+//! - `footForce` is |F| in Newtons, or `offset + scale · |F|` per foot with
+//!   `--foot-force-scale/--foot-force-offset` (one value for all feet or four, FR FL RR
+//!   RL): the raw, uncalibrated readings of a real A1, for rehearsing `deploy calibrate`.
 //! - stdout: first a line `{"ready":"<addr>"}` (the bound address, useful with port 0),
 //!   then, with `--truth-every N` (N > 0), the ground truth every N steps as one JSON
 //!   object per line (`actor::sim_a1::GroundTruth`: tick, t, pos, quat, vel_body,
 //!   vel_world, ang_vel, contact, fallen). Every applied control line is acknowledged
 //!   with `{"injected":"<what>","tick":<tick of the first LowState that carries it>}`.
 //! - stdin: control lines for rehearsing faults — `silence`, `resume`, `tip <roll> [pitch]`,
-//!   `qoffset <joint> <rad>`, `push <vx> <vy> <vz>`, `quit`. End of input is ignored.
+//!   `qoffset <joint> <rad>`, `push <vx> <vy> <vz>`, `hang` (trunk lifted 0.2 m and held,
+//!   feet free: the robot on its strap), `lower` (put down on its feet, legs under it, released), `quit`.
+//!   End of input is ignored.
 
 use actor::robot::RobotModel;
 use actor::sim_a1::{Injection, SimA1, SimA1Options};
@@ -50,6 +56,12 @@ struct Args {
     /// Foot friction coefficient.
     #[arg(long, default_value_t = 0.8)]
     friction: f64,
+    /// Raw foot-force scale per Newton (1 or 4 values).
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    foot_force_scale: Vec<f64>,
+    /// Raw foot-force offset (1 or 4 values).
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    foot_force_offset: Vec<f64>,
     /// Stop after this many seconds of sim time (0 = run until `quit`).
     #[arg(long, default_value_t = 0.0)]
     max_seconds: f64,
@@ -70,8 +82,21 @@ fn main() -> Result<()> {
         .init();
     let args = Args::parse();
     let model = Arc::new(RobotModel::a1().context("loading configs/robots/a1.urdf")?);
+    let per_foot = |v: &[f64], flag: &str| -> Result<[f64; 4]> {
+        anyhow::ensure!(
+            v.iter().all(|x| x.is_finite()),
+            "--{flag}: values must be finite"
+        );
+        match v.len() {
+            1 => Ok([v[0]; 4]),
+            4 => Ok([v[0], v[1], v[2], v[3]]),
+            n => anyhow::bail!("--{flag}: give 1 or 4 values, not {n}"),
+        }
+    };
     let opts = SimA1Options {
         foot_friction: args.friction,
+        foot_force_scale: per_foot(&args.foot_force_scale, "foot-force-scale")?,
+        foot_force_offset: per_foot(&args.foot_force_offset, "foot-force-offset")?,
         ..SimA1Options::default()
     };
     let mut robot = SimA1::new(model, &opts);

@@ -170,6 +170,87 @@ pub struct PolicyMeta {
     /// it). Absent: a run that reached its budget. See [`PolicyMeta::is_final`].
     #[serde(rename = "final", default, skip_serializing_if = "Option::is_none")]
     pub final_policy: Option<bool>,
+    /// What the policy was trained for: command box, h and g_c ranges, randomization.
+    /// Absent in files written before the key existed: unknown ([`TrainedFor`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trained_for: Option<TrainedFor>,
+}
+
+/// The conditions a policy was trained under (`"trained_for"` in the metadata): the
+/// robot process clamps operator commands, h and g_c to these boxes, and refuses command
+/// feedback on an axis whose range is a single value (`deploy::command::CommandLimits`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainedFor {
+    /// vx* range (m/s), 0 included when the run drew vx* = 0 on purpose (`zero_prob`).
+    pub vx: [f64; 2],
+    /// vy* range (m/s), likewise.
+    pub vy: [f64; 2],
+    /// ωz* range (rad/s), likewise.
+    pub yaw_rate: [f64; 2],
+    /// Body height h range sampled per episode (m).
+    pub h: [f64; 2],
+    /// Swing clearance g_c range sampled per episode (m).
+    pub g_c: [f64; 2],
+    /// Domain randomization (None: trained without).
+    pub randomization: Option<TrainedRandomization>,
+    /// Noise added to the observations in training (the environment adds none today).
+    pub observation_noise: bool,
+    /// Stationary σ of the ψ drift disturbance in training (Hz; None: none).
+    pub psi_drift_hz: Option<f64>,
+}
+
+/// Domain randomization ranges of a training run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainedRandomization {
+    /// Foot–ground friction coefficient range.
+    pub friction: [f64; 2],
+    /// Limb mass scale range.
+    pub limb_mass_scale: [f64; 2],
+    /// Added trunk mass range (kg).
+    pub added_base_mass_kg: [f64; 2],
+    /// Largest push velocity (m/s; 0: no pushes).
+    pub push_max_mps: f64,
+}
+
+impl TrainedFor {
+    /// The ranges that must be ordered intervals of finite numbers, by key.
+    pub fn ranges(&self) -> [(&'static str, [f64; 2]); 5] {
+        [
+            ("vx", self.vx),
+            ("vy", self.vy),
+            ("yaw_rate", self.yaw_rate),
+            ("h", self.h),
+            ("g_c", self.g_c),
+        ]
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        for (name, [lo, hi]) in self.ranges() {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(format!(
+                    "trained_for.{name}: [{lo}, {hi}] is not a finite [lo ≤ hi]"
+                ));
+            }
+        }
+        if self.h[0] <= 0.0 || self.g_c[0] < 0.0 {
+            return Err("trained_for: h must be > 0 and g_c ≥ 0".into());
+        }
+        if let Some(r) = &self.randomization {
+            let ok = [r.friction, r.limb_mass_scale, r.added_base_mass_kg]
+                .iter()
+                .all(|[lo, hi]| lo.is_finite() && hi.is_finite() && lo <= hi)
+                && r.push_max_mps.is_finite();
+            if !ok {
+                return Err("trained_for.randomization: ranges must be finite [lo ≤ hi]".into());
+            }
+        }
+        if self.psi_drift_hz.is_some_and(|s| !s.is_finite() || s < 0.0) {
+            return Err("trained_for.psi_drift_hz must be finite and ≥ 0".into());
+        }
+        Ok(())
+    }
 }
 
 impl PolicyMeta {
@@ -196,6 +277,7 @@ impl PolicyMeta {
             sha256_of_tensors: String::new(),
             trained_env_steps: 0,
             final_policy: None,
+            trained_for: None,
         }
     }
 
@@ -341,6 +423,9 @@ impl PolicyMeta {
         }
         if !self.nominal_joint_pos.iter().all(|v| v.is_finite()) {
             return Err(bad("nominal_joint_pos", "must be finite"));
+        }
+        if let Some(t) = &self.trained_for {
+            t.validate().map_err(|why| bad("trained_for", &why))?;
         }
         Ok(layout)
     }

@@ -60,5 +60,8 @@ pub use format::{
     bias_name, sha256_of_tensors, weight_name, FORMAT, FORMAT_VERSION, METADATA_KEY, OBS_MEAN,
     OBS_STD,
 };
-pub use meta::{ActionMeta, ActionSpace, Activation, ControlMeta, CpgMeta, PolicyMeta};
+pub use meta::{
+    ActionMeta, ActionSpace, Activation, ControlMeta, CpgMeta, PolicyMeta, TrainedFor,
+    TrainedRandomization,
+};
 pub use mlp::Mlp;

@@ -1,5 +1,6 @@
 //! The runtime's own settings (everything else comes from the policy file).
 
+use super::RealtimeRequest;
 use crate::command::CommandLimits;
 use crate::estimator::EstimatorConfig;
 use crate::feedback::FeedbackConfig;
@@ -14,8 +15,9 @@ pub struct RuntimeConfig {
     pub estimator: EstimatorConfig,
     /// Command clamp ranges.
     pub limits: CommandLimits,
-    /// Foot force above which a foot is in contact (LowState raw).
-    pub contact_threshold: f64,
+    /// Raw `footForce` → Newtons and contact booleans: the robot's calibration, or the raw
+    /// values taken as Newtons (`sim-a1`).
+    pub contacts: crate::calibration::ContactSensing,
     /// Stand up as soon as a state arrives and start the policy when the ramp is done.
     pub autostart: bool,
     /// End the run after this long (None: until quit).
@@ -29,6 +31,9 @@ pub struct RuntimeConfig {
     /// estimator's velocity and the gyroscope's yaw rate as the measurement, reset
     /// whenever the robot is not walking, the result clamped to `limits`.
     pub feedback: Option<FeedbackConfig>,
+    /// Real-time mode of the 1 kHz and policy threads ([`super::realtime`]; None = normal
+    /// mode). Refused by the OS → normal mode, reported in [`super::RunReport::realtime`].
+    pub realtime: Option<RealtimeRequest>,
 }
 
 impl Default for RuntimeConfig {
@@ -37,11 +42,12 @@ impl Default for RuntimeConfig {
             safety: SafetyConfig::default(),
             estimator: EstimatorConfig::default(),
             limits: CommandLimits::default(),
-            contact_threshold: 20.0,
+            contacts: crate::calibration::ContactSensing::default(),
             autostart: false,
             max_seconds: None,
             foot_rate: 0.1,
             feedback: None,
+            realtime: None,
         }
     }
 }

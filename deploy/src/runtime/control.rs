@@ -1,5 +1,6 @@
 //! The 1 kHz I/O and control thread: state in, safety FSM, targets out, policy installs.
 
+use super::realtime::{self, RealtimeReport};
 use super::shared::PolicyInput;
 use super::{
     Histogram, PolicyWorker, RunReport, RuntimeConfig, Shared, Status, TickStats, TransitionEvent,
@@ -43,6 +44,10 @@ pub struct Runtime<D: RobotDriver> {
     pub(super) est: Estimate,
     pub(super) command: [f64; 3],
     pub(super) h_gc_target: [f64; 2],
+    /// The command box of the installed policy (its trained box within `cfg.limits`).
+    pub(super) limits: crate::command::CommandLimits,
+    pub(super) clamp_warned: [bool; 3],
+    pub(super) foot_force_raw: [f64; NUM_LEGS],
     // Stand-up ramp.
     pub(super) stand_from: [f64; NUM_JOINTS],
     pub(super) stand_to: [f64; NUM_JOINTS],
@@ -163,6 +168,12 @@ impl<D: RobotDriver> Runtime<D> {
         self.kp = p.kp;
         self.kd = p.kd;
         self.stand_to = p.stand_to;
+        self.limits = p.worker.limits;
+        self.command = self.limits.clamp_velocity(self.command);
+        self.h_gc_target = [
+            self.h_gc_target[0].clamp(self.limits.h[0], self.limits.h[1]),
+            self.h_gc_target[1].clamp(self.limits.g_c[0], self.limits.g_c[1]),
+        ];
         self.safety.config.policy_period_s = p.policy_period_s;
         self.safety.config.torque_limit = p.torque_limit;
         self.cfg.safety.policy_period_s = p.policy_period_s;
@@ -219,7 +230,25 @@ impl<D: RobotDriver> Runtime<D> {
     }
 
     fn handle(&mut self, now: Instant, c: Command) {
-        match self.cfg.limits.clamp(c) {
+        let clamped = self.limits.clamp(c);
+        let kind = match c {
+            Command::Velocity(_) => Some(0),
+            Command::Height(_) => Some(1),
+            Command::Clearance(_) => Some(2),
+            _ => None,
+        };
+        if let Some(k) = kind {
+            // One line when a kind of command starts being clamped, not one per message.
+            if clamped != c && !self.clamp_warned[k] {
+                warn!(
+                    ?c,
+                    ?clamped,
+                    "command clamped to the box the policy was trained for"
+                );
+            }
+            self.clamp_warned[k] = clamped != c;
+        }
+        match clamped {
             Command::Velocity(v) => self.command = v,
             Command::Height(h) => self.h_gc_target[0] = h,
             Command::Clearance(g) => self.h_gc_target[1] = g,
@@ -253,10 +282,9 @@ impl<D: RobotDriver> Runtime<D> {
                     r.joint_vel[j] = m.dq as f64;
                     r.joint_tau[j] = m.tau_est as f64;
                 }
-                let ff = ls.foot_force.map(|f| f as f64);
-                for leg in 0..NUM_LEGS {
-                    r.foot_contact[leg] = ff[leg] > self.cfg.contact_threshold;
-                }
+                self.foot_force_raw = ls.foot_force.map(|f| f as f64);
+                let (ff, contact) = self.cfg.contacts.sense(self.foot_force_raw);
+                r.foot_contact = contact;
                 self.est = self.estimator.update(
                     dt,
                     &EstimatorInput {
@@ -362,6 +390,11 @@ impl<D: RobotDriver> Runtime<D> {
                 }
             }
             Mode::Policy => {
+                self.stats.policy_ticks += 1;
+                for leg in 0..NUM_LEGS {
+                    self.stats.stance_ticks[leg] += self.robot.foot_contact[leg] as u64;
+                }
+                self.stats.est_vx_sum += self.est.v_body[0];
                 self.q_cmd = *self.controller.tick(self.dt);
                 let c = self.controller.stats.joint_clamped;
                 clamped = c != self.last_clamped;
@@ -457,6 +490,7 @@ impl<D: RobotDriver> Runtime<D> {
                 command: self.command,
                 state_tick: self.low_state.tick,
                 ticks: self.stats.ticks,
+                foot_force_raw: self.foot_force_raw,
             };
         }
         if let Some(log) = &self.log {
@@ -486,11 +520,29 @@ impl<D: RobotDriver> Runtime<D> {
 
     /// Run the 1 kHz loop on this thread and the policy worker on a new one, until quit
     /// (command, hook) or `max_seconds`. The last commands sent are damping.
+    ///
+    /// With [`RuntimeConfig::realtime`] set, this thread enters real-time mode
+    /// ([`realtime::enter`]: SCHED_FIFO, CPU affinity, `mlockall`) and sleeps to absolute
+    /// deadlines with a short spin ([`realtime::sleep_until`]); it is put back to normal
+    /// before returning. The policy thread is spawned before that (so it inherits neither
+    /// the priority nor the pinning) and, only if this thread was granted SCHED_FIFO,
+    /// applies [`RealtimeRequest::policy_thread`](super::RealtimeRequest::policy_thread)
+    /// itself. Refused → normal mode (the relative sleeps), one log line; the report says
+    /// which mode ran on each thread.
     pub fn run(mut self, worker: PolicyWorker, policy_hz: u32) -> RunReport {
         let shared = self.shared.clone();
+        let (rt_tx, rt_rx) = std::sync::mpsc::sync_channel(1);
         let policy = std::thread::Builder::new()
             .name("policy".into())
-            .spawn(move || worker.run(policy_hz));
+            .spawn(move || worker.run_with(policy_hz, rt_rx.recv().ok().flatten()));
+        let rt_guard = realtime::enter(self.cfg.realtime.as_ref());
+        let policy_rt = self
+            .cfg
+            .realtime
+            .filter(|_| rt_guard.is_realtime())
+            .and_then(|r| r.policy_thread());
+        let _ = rt_tx.send(policy_rt);
+        let spin = rt_guard.spin();
         let period = self.period;
         let mut next = Instant::now();
         loop {
@@ -503,7 +555,10 @@ impl<D: RobotDriver> Runtime<D> {
             next += period;
             let now = Instant::now();
             if next > now {
-                std::thread::sleep(next - now);
+                match spin {
+                    Some(spin) => realtime::sleep_until(next, spin),
+                    None => std::thread::sleep(next - now),
+                }
             } else if now > next + 10 * period {
                 next = now;
             }
@@ -518,10 +573,14 @@ impl<D: RobotDriver> Runtime<D> {
         }
         shared.hooks.quit.store(true, Ordering::Relaxed);
         *shared.log.lock().unwrap_or_else(|e| e.into_inner()) = None;
-        let inference = match policy {
-            Ok(h) => h.join().unwrap_or_else(|_| Histogram::new(1)),
-            Err(_) => Histogram::new(1),
+        let (inference, policy_realtime) = match policy {
+            Ok(h) => h
+                .join()
+                .unwrap_or_else(|_| (Histogram::new(1), RealtimeReport::normal())),
+            Err(_) => (Histogram::new(1), RealtimeReport::normal()),
         };
+        let realtime = rt_guard.report().clone();
+        drop(rt_guard);
         RunReport {
             ticks: self.stats.clone(),
             inference,
@@ -532,6 +591,8 @@ impl<D: RobotDriver> Runtime<D> {
             log_dropped: self.log.as_ref().map_or(0, |l| l.dropped()),
             policy_version: shared.policy_version.load(Ordering::Relaxed),
             policy_loads: shared.policy_loads.load(Ordering::Relaxed),
+            realtime,
+            policy_realtime,
         }
     }
 

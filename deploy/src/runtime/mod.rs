@@ -42,13 +42,15 @@
 //! One job per submodule: `control` (the 1 kHz [`Runtime`]), `worker` (the policy thread's
 //! [`PolicyWorker`]), `shared` (the cross-thread [`Shared`] state, [`Status`], [`Hooks`]),
 //! `prepare` ([`prepare_policy`], [`controller_config`]), `setup` ([`build`]), `config`
-//! ([`RuntimeConfig`]), `stats` ([`Histogram`], [`TickStats`], [`RunReport`]) and `error`
-//! ([`RuntimeError`]).
+//! ([`RuntimeConfig`]), `stats` ([`Histogram`], [`TickStats`], [`RunReport`]), `realtime`
+//! (the optional SCHED_FIFO / mlockall / CPU affinity mode and the absolute-deadline
+//! sleeper: [`realtime::enter`], [`realtime::sleep_until`]) and `error` ([`RuntimeError`]).
 
 mod config;
 mod control;
 mod error;
 mod prepare;
+pub mod realtime;
 mod setup;
 mod shared;
 mod stats;
@@ -58,6 +60,7 @@ pub use config::RuntimeConfig;
 pub use control::Runtime;
 pub use error::RuntimeError;
 pub use prepare::{controller_config, prepare_policy, PreparedPolicy};
+pub use realtime::{RealtimeMode, RealtimeReport, RealtimeRequest};
 pub use setup::build;
 pub use shared::{Hooks, Shared, Status, TransitionEvent};
 pub use stats::{Histogram, RunReport, TickStats};

@@ -1,8 +1,10 @@
 //! A verified policy turned into a controller and an inference network for the robot.
 
 use super::RuntimeError;
+use crate::command::{CommandLimits, VELOCITY_AXES};
 use crate::controller::{ActionMapping, Controller, ControllerConfig};
 use crate::cpg::CpgSetpoints;
+use crate::feedback::FeedbackConfig;
 use crate::model::LegGeometry;
 use crate::obs::ObsLayout;
 use crate::policy::{Mlp, PolicyFile};
@@ -14,6 +16,8 @@ pub(super) struct WorkerPolicy {
     pub(super) layout: ObsLayout,
     pub(super) nominal: [f64; NUM_JOINTS],
     pub(super) obs: Vec<f32>,
+    /// The command box in use with this policy (set when it is offered).
+    pub(super) limits: CommandLimits,
 }
 
 impl std::fmt::Debug for WorkerPolicy {
@@ -39,6 +43,8 @@ pub struct PreparedPolicy {
     pub(super) stand_to: [f64; NUM_JOINTS],
     pub(super) policy_period_s: f64,
     pub(super) torque_limit: f64,
+    /// The file's trained command box (None: the file does not say).
+    pub(super) trained: Option<CommandLimits>,
     pub(super) worker: Box<WorkerPolicy>,
 }
 
@@ -81,13 +87,52 @@ pub fn prepare_policy(policy: &PolicyFile) -> Result<PreparedPolicy, RuntimeErro
         stand_to: standing_pose(&config, &nominal),
         policy_period_s: 1.0 / ctl.policy_hz as f64,
         torque_limit: ctl.torque_limit,
+        trained: CommandLimits::trained(&policy.meta),
         worker: Box::new(WorkerPolicy {
             mlp,
             obs: vec![0.0; layout.dim()],
             layout,
             nominal,
+            limits: CommandLimits::default(),
         }),
     })
+}
+
+/// The limits a policy runs with: its trained box within the runtime's `base` box, or
+/// `base` when the file does not say (logged). Command feedback on a velocity axis the
+/// policy was trained at a single value is refused: the trim would ask it for a command
+/// it never saw (a yaw trim on a forward-only policy slows it down).
+pub fn effective_limits(
+    base: &CommandLimits,
+    trained: Option<&CommandLimits>,
+    feedback: Option<&FeedbackConfig>,
+) -> Result<CommandLimits, RuntimeError> {
+    let Some(t) = trained else {
+        tracing::warn!(
+            ?base,
+            "the policy file does not say what it was trained for (no trained_for): commands are clamped to the runtime's defaults"
+        );
+        return Ok(*base);
+    };
+    if let Some(f) = feedback {
+        let fixed = t.fixed_axes();
+        let ranges = [t.vx, t.vy, t.yaw_rate];
+        for i in 0..3 {
+            if fixed[i] && f.k_i[i] > 0.0 {
+                return Err(RuntimeError::Config(format!(
+                    "command feedback on {}: the policy was trained with {}* fixed at {} and cannot follow a trim there; set its gain to 0 (e.g. --command-feedback {})",
+                    VELOCITY_AXES[i],
+                    VELOCITY_AXES[i],
+                    ranges[i][0],
+                    (0..3)
+                        .map(|j| if fixed[j] { "0".to_string() } else { f.k_i[j].to_string() })
+                        .collect::<Vec<_>>()
+                        .join(",")
+                )));
+            }
+        }
+    }
+    Ok(base.intersect(t))
 }
 
 fn standing_pose(config: &ControllerConfig, nominal: &[f64; NUM_JOINTS]) -> [f64; NUM_JOINTS] {

@@ -2,8 +2,8 @@
 
 use super::shared::{PolicyInput, PolicyOutput};
 use super::{
-    prepare_policy, Histogram, Hooks, PolicyWorker, Runtime, RuntimeConfig, RuntimeError, Shared,
-    Status, TickStats,
+    prepare::effective_limits, prepare_policy, Histogram, Hooks, PolicyWorker, Runtime,
+    RuntimeConfig, RuntimeError, Shared, Status, TickStats,
 };
 use crate::a1::{LowCmd, LowState, RobotDriver};
 use crate::action::NUM_ACTIONS;
@@ -29,7 +29,17 @@ pub fn build<D: RobotDriver>(
     mut cfg: RuntimeConfig,
     log: Option<LogSink>,
 ) -> Result<(Runtime<D>, PolicyWorker, Arc<Shared>), RuntimeError> {
-    let prepared = prepare_policy(policy)?;
+    let mut prepared = prepare_policy(policy)?;
+    if let Some(f) = &cfg.feedback {
+        f.validate()
+            .map_err(|e| RuntimeError::Config(e.to_string()))?;
+    }
+    let limits = effective_limits(
+        &cfg.limits,
+        prepared.trained.as_ref(),
+        cfg.feedback.as_ref(),
+    )?;
+    prepared.worker.limits = limits;
     let ctl = &policy.meta.control;
     cfg.safety.policy_period_s = prepared.policy_period_s;
     cfg.safety.torque_limit = prepared.torque_limit;
@@ -59,6 +69,7 @@ pub fn build<D: RobotDriver>(
         command: [0.0; 3],
         state_tick: 0,
         ticks: 0,
+        foot_force_raw: [0.0; NUM_LEGS],
     };
     let shared = Arc::new(Shared {
         hooks: Hooks::default(),
@@ -78,15 +89,16 @@ pub fn build<D: RobotDriver>(
         worker_swap: Mutex::new(None),
         worker_swap_pending: AtomicBool::new(false),
         rates: (ctl.pd_hz, ctl.policy_hz),
+        base_limits: cfg.limits,
+        feedback: cfg.feedback,
         log: Mutex::new(log.clone()),
     });
     let dt = 1.0 / ctl.pd_hz as f64;
     if let Some(f) = &cfg.feedback {
-        f.validate()
-            .map_err(|e| RuntimeError::Config(e.to_string()))?;
         info!(k_i = ?f.k_i, b_max = ?f.b_max, "command feedback on");
     }
-    let (feedback, limits) = (cfg.feedback.map(CommandFeedback::new), cfg.limits);
+    info!(vx = ?limits.vx, vy = ?limits.vy, yaw_rate = ?limits.yaw_rate, h = ?limits.h, g_c = ?limits.g_c, "command box");
+    let feedback = cfg.feedback.map(CommandFeedback::new);
     let mut cmd = LowCmd::init_cmd_data();
     for m in cmd.motor_cmd.iter_mut().skip(NUM_JOINTS) {
         m.mode = 0;
@@ -107,8 +119,14 @@ pub fn build<D: RobotDriver>(
         state_at: None,
         robot,
         est: Estimate::default(),
-        command: [0.0; 3],
-        h_gc_target: [config.foot.h, config.foot.g_c],
+        command: limits.clamp_velocity([0.0; 3]),
+        h_gc_target: [
+            config.foot.h.clamp(limits.h[0], limits.h[1]),
+            config.foot.g_c.clamp(limits.g_c[0], limits.g_c[1]),
+        ],
+        limits,
+        clamp_warned: [false; 3],
+        foot_force_raw: [0.0; NUM_LEGS],
         stand_from: nominal,
         input_seq: 0,
         output_seq: 0,
@@ -123,6 +141,9 @@ pub fn build<D: RobotDriver>(
             work: Histogram::new(20_000),
             overruns: 0,
             ticks: 0,
+            policy_ticks: 0,
+            stance_ticks: [0; NUM_LEGS],
+            est_vx_sum: 0.0,
         },
         last_tick: None,
         last_work_us: 0.0,

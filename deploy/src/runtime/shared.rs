@@ -51,6 +51,9 @@ pub struct Status {
     pub state_tick: u32,
     /// Ticks run.
     pub ticks: u64,
+    /// The newest raw `footForce` readings (FR, FL, RR, RL; what `deploy calibrate`
+    /// averages).
+    pub foot_force_raw: [f64; NUM_LEGS],
 }
 
 /// A transition as observed by the 1 kHz thread.
@@ -111,6 +114,10 @@ pub struct Shared {
     pub(super) worker_swap: Mutex<Option<Box<WorkerPolicy>>>,
     pub(super) worker_swap_pending: AtomicBool,
     pub(super) rates: (u32, u32),
+    /// The runtime's own command box ([`RuntimeConfig::limits`](super::RuntimeConfig)) and
+    /// the command feedback: a policy offered later gets its limits from them.
+    pub(super) base_limits: crate::command::CommandLimits,
+    pub(super) feedback: Option<crate::feedback::FeedbackConfig>,
     /// Dropped at the end of [`Runtime::run`] so the log writer can finish while observers
     /// still hold the `Shared`.
     pub(super) log: Mutex<Option<LogSink>>,
@@ -133,13 +140,19 @@ impl Shared {
     /// Queue a prepared policy (newest wins); the 1 kHz thread installs it when the FSM
     /// allows ([runtime module doc](crate::runtime)). Returns the version of a queued policy
     /// it replaced. Refused when its control rates differ from the running ones.
-    pub fn offer_policy(&self, p: PreparedPolicy) -> Result<Option<u64>, RuntimeError> {
+    pub fn offer_policy(&self, mut p: PreparedPolicy) -> Result<Option<u64>, RuntimeError> {
         if (p.pd_hz, p.policy_hz) != self.rates {
             return Err(RuntimeError::Config(format!(
                 "policy rates pd {} Hz / policy {} Hz differ from the running {} / {} Hz",
                 p.pd_hz, p.policy_hz, self.rates.0, self.rates.1
             )));
         }
+        let limits = super::prepare::effective_limits(
+            &self.base_limits,
+            p.trained.as_ref(),
+            self.feedback.as_ref(),
+        )?;
+        p.worker.limits = limits;
         let mut slot = self
             .pending_policy
             .lock()

@@ -1,5 +1,6 @@
 //! Timing of the robot threads (histograms, overruns) and the end-of-run report.
 
+use super::RealtimeReport;
 use crate::safety::{Mode, Transition};
 
 /// A histogram with 1 µs bins up to `N` µs (the last bin collects the rest).
@@ -74,6 +75,25 @@ pub struct TickStats {
     pub overruns: u64,
     /// Ticks.
     pub ticks: u64,
+    /// Ticks in Policy mode, and of those the ticks each foot was in contact.
+    pub policy_ticks: u64,
+    /// Per foot (FR, FL, RR, RL): Policy ticks in contact.
+    pub stance_ticks: [u64; crate::NUM_LEGS],
+    /// Sum over Policy ticks of the estimator's forward velocity (m/s).
+    pub est_vx_sum: f64,
+}
+
+impl TickStats {
+    /// Fraction of the Policy ticks each foot was in contact (0 before walking).
+    pub fn stance_fraction(&self) -> [f64; crate::NUM_LEGS] {
+        self.stance_ticks
+            .map(|n| n as f64 / self.policy_ticks.max(1) as f64)
+    }
+
+    /// Mean estimated forward velocity while walking (m/s; 0 before walking).
+    pub fn est_vx_mean(&self) -> f64 {
+        self.est_vx_sum / self.policy_ticks.max(1) as f64
+    }
 }
 
 /// What [`Runtime::run`](super::Runtime::run) returns.
@@ -97,4 +117,32 @@ pub struct RunReport {
     pub policy_version: u64,
     /// Policies installed after the start.
     pub policy_loads: u64,
+    /// The scheduling the 1 kHz thread actually ran with.
+    pub realtime: RealtimeReport,
+    /// The scheduling the policy thread actually ran with.
+    pub policy_realtime: RealtimeReport,
+}
+
+impl RunReport {
+    /// The `"realtime"` object of the run's JSON line: requested and actual mode,
+    /// priority, CPU, memory lock, spin, the refusal reason (if any), and the policy
+    /// thread's mode and priority.
+    pub fn realtime_json(&self) -> serde_json::Value {
+        let (r, p) = (&self.realtime, &self.policy_realtime);
+        let requested = if r.requested.is_some() {
+            "realtime"
+        } else {
+            "normal"
+        };
+        serde_json::json!({
+            "requested": requested,
+            "mode": r.mode.name(),
+            "priority": r.priority,
+            "cpu": r.cpu,
+            "mlock": r.mlock,
+            "spin_us": r.spin_us,
+            "refused": r.refused,
+            "policy_thread": {"mode": p.mode.name(), "priority": p.priority, "refused": p.refused},
+        })
+    }
 }

@@ -1,5 +1,6 @@
 //! The 100 Hz policy thread: observation, inference, the optional command feedback.
 
+use super::realtime::{self, RealtimeReport, RealtimeRequest};
 use super::shared::{PolicyInput, PolicyOutput};
 use super::{Histogram, Shared};
 use crate::action::NUM_ACTIONS;
@@ -74,6 +75,7 @@ impl PolicyWorker {
                 self.layout = w.layout;
                 self.nominal = w.nominal;
                 self.obs = w.obs;
+                self.limits = w.limits;
             }
             self.shared
                 .worker_swap_pending
@@ -134,15 +136,41 @@ impl PolicyWorker {
         true
     }
 
-    /// Run at `policy_hz` until `quit`.
-    pub fn run(mut self, policy_hz: u32) -> Histogram {
+    /// Run at `policy_hz` until `quit`, in normal mode.
+    pub fn run(self, policy_hz: u32) -> Histogram {
+        self.run_with(policy_hz, None).0
+    }
+
+    /// Run at `policy_hz` until `quit`, with `rt` applied to this thread first
+    /// ([`realtime::enter`]; [`Runtime::run`](super::Runtime::run) passes
+    /// [`RealtimeRequest::policy_thread`] of its own request, and only once the 1 kHz
+    /// thread was granted SCHED_FIFO, so a refusal is logged once). In real-time mode the
+    /// period is slept to absolute deadlines (`clock_nanosleep` TIMER_ABSTIME, no spin:
+    /// at 100 Hz with a 3-period timeout a wake-up latency of tens of µs does not matter,
+    /// and a spin would only take CPU from the 1 kHz thread). Returns the inference
+    /// histogram and what took effect on this thread.
+    pub fn run_with(
+        mut self,
+        policy_hz: u32,
+        rt: Option<RealtimeRequest>,
+    ) -> (Histogram, RealtimeReport) {
+        let guard = realtime::enter(rt.as_ref());
+        let spin = guard.spin();
         let period = Duration::from_secs_f64(1.0 / policy_hz.max(1) as f64);
         let mut next = Instant::now() + period;
         while !self.shared.hooks.quit.load(Ordering::Relaxed) {
             self.step();
-            sleep_until(&mut next, period);
+            match spin {
+                Some(spin) => {
+                    realtime::sleep_until(next, spin);
+                    advance(&mut next, period);
+                }
+                None => sleep_until(&mut next, period),
+            }
         }
-        self.inference
+        let report = guard.report().clone();
+        drop(guard);
+        (self.inference, report)
     }
 }
 
@@ -151,6 +179,10 @@ fn sleep_until(next: &mut Instant, period: Duration) {
     if *next > now {
         std::thread::sleep(*next - now);
     }
+    advance(next, period);
+}
+
+fn advance(next: &mut Instant, period: Duration) {
     *next += period;
     let now = Instant::now();
     if now > *next + period {

@@ -7,7 +7,9 @@ use super::{RunnerError, TrainConfig};
 use crate::checkpoint;
 use crate::ppo::Ppo;
 use actor::config::{ActionSpaceKind, EnvConfig};
-use deploy::policy::{ActionSpace, PolicyError, PolicyFile, PolicyMeta};
+use deploy::policy::{
+    ActionSpace, PolicyError, PolicyFile, PolicyMeta, TrainedFor, TrainedRandomization,
+};
 use std::path::{Path, PathBuf};
 
 /// Policy-file metadata describing this run's environment (layout, mapping, controller).
@@ -27,7 +29,42 @@ pub fn policy_meta(env: &EnvConfig, layout: &deploy::obs::ObsLayout) -> PolicyMe
     if space == ActionSpace::JointPd {
         meta.action.scale = Some(env.joint_pd_scale);
     }
+    meta.trained_for = Some(trained_for(env));
     meta
+}
+
+/// What an environment trains a policy for (`trained_for` in the policy file): the
+/// command box (with 0 where the run draws 0 on purpose), the h and g_c ranges, the
+/// randomization and the disturbances. The command curriculum ends at the box.
+pub fn trained_for(env: &EnvConfig) -> TrainedFor {
+    let c = &env.command;
+    let hull = |r: [f64; 2], p0: f64| {
+        if p0 > 0.0 {
+            [r[0].min(0.0), r[1].max(0.0)]
+        } else {
+            r
+        }
+    };
+    let r = &env.randomization;
+    TrainedFor {
+        vx: hull(c.vx, c.zero_prob[0]),
+        vy: hull(c.vy, c.zero_prob[1]),
+        yaw_rate: hull(c.yaw_rate, c.zero_prob[2]),
+        h: env.cpg.h,
+        g_c: env.cpg.g_c,
+        randomization: r.enabled.then_some(TrainedRandomization {
+            friction: r.friction,
+            limb_mass_scale: r.limb_mass_scale,
+            added_base_mass_kg: r.added_base_mass,
+            push_max_mps: if r.push_interval_s > 0.0 {
+                r.push_max
+            } else {
+                0.0
+            },
+        }),
+        observation_noise: false,
+        psi_drift_hz: env.cpg.active_psi_drift().map(|d| d.sigma_hz),
+    }
 }
 
 /// Save the checkpoint (`mode`, when given, is recorded in its metadata) and the current
