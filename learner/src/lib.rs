@@ -16,6 +16,7 @@
 //! - [`checkpoint`]: atomic, bit-exact save and resume of the whole learner;
 //! - [`ops`]: fused candle kernels for the hot path (ELU and its backward);
 //! - [`alloc`]: keep freed memory mapped (glibc `mallopt`) so updates do not page-fault;
+//! - [`flops`]: the update's FLOPs in closed form and the box's f32 FMA throughput probe;
 //! - [`cluster`]: the distributed learner (`learner serve`): actors over zenoh, credits,
 //!   staleness, liveliness, signed policy broadcast;
 //! - [`cluster_config`]: `configs/cluster/cluster.toml`, the multi-machine launch file;
@@ -31,6 +32,7 @@ pub mod checkpoint;
 pub mod cluster;
 pub mod cluster_config;
 pub mod eval;
+pub mod flops;
 pub mod local;
 pub mod metrics;
 pub mod model;

@@ -7,6 +7,11 @@
 //! then with it, both on glibc's default malloc — and then with freed memory kept
 //! (`learner::alloc`, what the learner binaries run), and reports the ratios.
 //! `--plain` uses candle's own ELU instead of the fused kernel.
+//!
+//! Also in the same run: the f32 FMA throughput of this box on the update's threads
+//! (`learner::flops::fma_probe`, a register-only loop, median of 5), the update's FLOPs in
+//! closed form (`learner::flops::mlp_update_flops`), and the fraction of the probe's peak
+//! the median update reaches (`fraction_of_fma_peak`).
 
 use anyhow::Result;
 use candle_core::Device;
@@ -41,6 +46,17 @@ struct Args {
     /// Instead of the update, time the individual ops of one minibatch (one JSON line).
     #[arg(long)]
     ops: bool,
+}
+
+/// The FMA probe on `threads` threads, about 0.5 s per run, median of 5 runs.
+fn fma_peak(threads: usize) -> learner::flops::FmaProbe {
+    let trial = learner::flops::fma_probe(threads, 1_000_000);
+    let steps = ((0.5 / trial.seconds.max(1e-6)) * 1e6) as u64;
+    let mut runs: Vec<_> = (0..5)
+        .map(|_| learner::flops::fma_probe(threads, steps.max(1_000_000)))
+        .collect();
+    runs.sort_by(|a, b| a.gflops().total_cmp(&b.gflops()));
+    runs[2]
 }
 
 /// Median wall time of `f` over 5 runs (after one warm-up), in ms.
@@ -196,6 +212,16 @@ fn main() -> Result<()> {
     let (runs, med) = time_variant(&mut ppo)?;
     let t = med.timing;
     let n_mb = (args.epochs * args.minibatches) as f64;
+    let threads = candle_core::utils::get_num_threads();
+    let update_flops = learner::flops::mlp_update_flops(
+        obs_dim,
+        obs_dim,
+        &[512, 256, 128],
+        12,
+        args.samples,
+        args.epochs,
+    );
+    let probe = fma_peak(threads);
     let line = serde_json::json!({
         "bench": "ppo_update",
         "samples": args.samples,
@@ -218,6 +244,15 @@ fn main() -> Result<()> {
         "freed_memory_kept": kept,
         "ratio_vs_baseline": t.total_s / base.timing.total_s,
         "ratio_simd_only_vs_baseline": simd_only.timing.total_s / base.timing.total_s,
+        "update_flops": update_flops,
+        "update_gflops": update_flops / t.total_s / 1e9,
+        "fma_probe": {
+            "kind": probe.kind.name(),
+            "threads": probe.threads,
+            "gflops": probe.gflops(),
+            "exact": probe.exact,
+        },
+        "fraction_of_fma_peak": update_flops / t.total_s / 1e9 / probe.gflops(),
         "median_breakdown_s": {
             "gather": t.gather_s,
             "forward": t.forward_s,
