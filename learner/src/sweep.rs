@@ -57,6 +57,17 @@ pub struct TrainSummary {
     pub wall_s: f64,
     /// Reached its budget (`"final": true`).
     pub complete: bool,
+    /// Trajectory chunks the learner received from its actors (0 if not reported).
+    pub chunks_received: u64,
+    /// Of those, dropped as older than `--max-policy-lag`.
+    pub chunks_dropped_stale: u64,
+}
+
+impl TrainSummary {
+    /// Fraction of the received chunks dropped as stale (0 with none received).
+    pub fn stale_fraction(&self) -> f64 {
+        self.chunks_dropped_stale as f64 / self.chunks_received.max(1) as f64
+    }
 }
 
 /// Read `learner local`'s result line (`{"policy": …, "iterations": …, "final": …, "wall_s": …}`).
@@ -68,6 +79,8 @@ pub fn parse_train(text: &str) -> Result<TrainSummary, SweepError> {
         iterations: num(&v, what, "iterations")? as u64,
         wall_s: num(&v, what, "wall_s")?,
         complete: v["final"].as_bool().unwrap_or(true),
+        chunks_received: v["counters"]["received"].as_u64().unwrap_or(0),
+        chunks_dropped_stale: v["counters"]["dropped_stale"].as_u64().unwrap_or(0),
     })
 }
 
@@ -128,15 +141,18 @@ impl SeedResult {
 /// The Markdown table of a sweep, with a last line counting the seeds that walk.
 pub fn table(results: &[SeedResult]) -> String {
     let mut s = String::from(
-        "| seed | iterations | train wall (min) | vx (m/s) | vx std | falls | walks |\n|---|---|---|---|---|---|---|\n",
+        "| seed | iterations | train wall (min) | chunks dropped stale | vx (m/s) | vx std | falls | walks |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         s += &format!(
-            "| {} | {}{} | {:.1} | {:.3} | {:.3} | {}/{} | {} |\n",
+            "| {} | {}{} | {:.1} | {} of {} ({:.0} %) | {:.3} | {:.3} | {}/{} | {} |\n",
             r.seed,
             r.train.iterations,
             if r.train.complete { "" } else { " (stopped)" },
             r.train.wall_s / 60.0,
+            r.train.chunks_dropped_stale,
+            r.train.chunks_received,
+            100.0 * r.train.stale_fraction(),
             r.eval.vx,
             r.eval.vx_std,
             r.eval.falls,

@@ -17,6 +17,8 @@ fn reads_recorded_eval_and_learner_output() {
     let t = sweep::parse_train(TRAIN_OUT).unwrap();
     assert!(!t.complete);
     assert!(t.iterations > 0 && t.wall_s > 0.0, "{t:?}");
+    assert_eq!((t.chunks_received, t.chunks_dropped_stale), (31, 6));
+    assert!((t.stale_fraction() - 6.0 / 31.0).abs() < 1e-12);
     // Not result lines: a refusal, not a panic.
     assert!(sweep::parse_eval("no json here\n{\"vx\": 1}\n").is_err());
     assert!(sweep::parse_train(EVAL_OUT).is_err());
@@ -30,6 +32,8 @@ fn table_counts_the_seeds_that_walk_and_the_plot_is_written() {
             iterations: 300,
             wall_s: 1200.0,
             complete: true,
+            chunks_received: 800,
+            chunks_dropped_stale: 200,
         },
         eval: EvalSummary {
             vx_star: 0.5,
@@ -51,7 +55,7 @@ fn table_counts_the_seeds_that_walk_and_the_plot_is_written() {
     );
     let t = sweep::table(&rs);
     assert!(
-        t.contains("| 1 | 300 | 20.0 | 0.490 | 0.010 | 0/10 | yes |"),
+        t.contains("| 1 | 300 | 20.0 | 200 of 800 (25 %) | 0.490 | 0.010 | 0/10 | yes |"),
         "{t}"
     );
     assert!(t.contains("1 of 4 seeds walk"), "{t}");

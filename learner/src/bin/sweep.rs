@@ -172,13 +172,16 @@ fn main() -> Result<()> {
         );
         results.push(r);
         let md = format!(
-            "# Seed sweep: {}\n\n{} learner local --actors {} --max-policy-lag {} {}; eval at vx* {} \
+            "# Seed sweep: {}\n\n{} seeds × `learner local --actors {} --max-policy-lag {}{}`; eval at vx* {} \
              (10 seeds × 20 s). Machine: {}. Sweep wall time so far: {:.1} min.\n\n{}",
             cli.config.display(),
             seeds.len(),
             cli.actors,
             cli.max_policy_lag,
-            cli.learner_args.join(" "),
+            cli.learner_args
+                .iter()
+                .map(|x| format!(" {x}"))
+                .collect::<String>(),
             cli.vx,
             machine(),
             started.elapsed().as_secs_f64() / 60.0,
