@@ -170,15 +170,9 @@ struct RunArgs {
     /// Skip the signature check (rehearsal only; loudly logged).
     #[arg(long)]
     insecure_no_signature: bool,
-    /// Robot low-level address.
-    #[arg(long, default_value = "192.168.123.10:8007")]
-    robot: SocketAddr,
-    /// Local UDP port.
-    #[arg(long, default_value_t = 8080)]
-    local_port: u16,
-    /// Local address to bind.
-    #[arg(long, default_value = "0.0.0.0")]
-    local_ip: std::net::IpAddr,
+    /// The robot's low-level address and the local UDP socket.
+    #[command(flatten)]
+    link: UdpArgs,
     /// Send nothing (DryRunDriver).
     #[arg(long)]
     dry_run: bool,
@@ -222,16 +216,34 @@ struct RunArgs {
     /// normal mode; the final JSON line's `"realtime"` says which mode ran.
     #[arg(long)]
     realtime: bool,
-    /// SCHED_FIFO priority of the 1 kHz thread with `--realtime` (the policy thread runs
-    /// 10 below).
-    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
-    rt_priority: i32,
-    /// Pin the 1 kHz thread to this CPU with `--realtime`.
-    #[arg(long)]
-    rt_cpu: Option<usize>,
-    /// Spin before each 1 kHz deadline with `--realtime` (µs).
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=1000))]
-    rt_spin_us: u32,
+    /// Its priority, CPU and spin.
+    #[command(flatten)]
+    rt: runtime::RealtimeArgs,
+}
+
+/// The A1 low-level UDP link of `deploy run` and `deploy calibrate`.
+#[derive(clap::Args)]
+struct UdpArgs {
+    /// Robot low-level address.
+    #[arg(long, default_value = "192.168.123.10:8007")]
+    robot: SocketAddr,
+    /// Local UDP port.
+    #[arg(long, default_value_t = 8080)]
+    local_port: u16,
+    /// Local address to bind.
+    #[arg(long, default_value = "0.0.0.0")]
+    local_ip: std::net::IpAddr,
+}
+
+impl UdpArgs {
+    /// Open the link (one log line names both ends).
+    fn driver(&self) -> Result<UdpDriver> {
+        let local = SocketAddr::new(self.local_ip, self.local_port);
+        let driver = UdpDriver::new(self.robot, local)
+            .with_context(|| format!("UDP {local} → {}", self.robot))?;
+        tracing::info!(robot = %self.robot, %local, "A1 low-level link");
+        Ok(driver)
+    }
 }
 
 #[derive(clap::Args)]
@@ -263,15 +275,9 @@ struct CalibrateArgs {
     /// Do not wait for Enter between the steps.
     #[arg(long)]
     yes: bool,
-    /// Robot low-level address.
-    #[arg(long, default_value = "192.168.123.10:8007")]
-    robot: SocketAddr,
-    /// Local UDP port.
-    #[arg(long, default_value_t = 8080)]
-    local_port: u16,
-    /// Local address to bind.
-    #[arg(long, default_value = "0.0.0.0")]
-    local_ip: std::net::IpAddr,
+    /// The robot's low-level address and the local UDP socket.
+    #[command(flatten)]
+    link: UdpArgs,
     /// Stand-up ramp (s).
     #[arg(long, default_value_t = 2.0)]
     stand_up_s: f64,
@@ -512,12 +518,7 @@ fn run(a: RunArgs) -> Result<()> {
         max_seconds: a.seconds,
         feedback,
         contacts,
-        realtime: a.realtime.then_some(runtime::RealtimeRequest {
-            priority: a.rt_priority,
-            cpu: a.rt_cpu,
-            lock_memory: true,
-            spin_us: a.rt_spin_us,
-        }),
+        realtime: a.realtime.then(|| a.rt.request()),
         ..RuntimeConfig::default()
     };
     let sensing = cfg.contacts.name();
@@ -548,10 +549,7 @@ fn run(a: RunArgs) -> Result<()> {
             start_feeder(shared);
             rt.run(worker, hz)
         } else {
-            let local = SocketAddr::new(a.local_ip, a.local_port);
-            let driver = UdpDriver::new(a.robot, local)
-                .with_context(|| format!("UDP {local} → {}", a.robot))?;
-            tracing::info!(robot = %a.robot, %local, "A1 low-level link");
+            let driver = a.link.driver()?;
             let (rt, worker, shared) = runtime::build(driver, &policy, commands, cfg, sink)?;
             watch_ctrl_c(shared.clone());
             start_feeder(shared);
@@ -685,9 +683,7 @@ fn calibrate(a: CalibrateArgs) -> Result<()> {
     let (policy, _) = load_policy(&a.policy, a.pubkey.as_deref(), a.insecure_no_signature)
         .with_context(|| format!("refusing policy {}", a.policy.display()))?;
     install_sigint();
-    let local = SocketAddr::new(a.local_ip, a.local_port);
-    let driver =
-        UdpDriver::new(a.robot, local).with_context(|| format!("UDP {local} → {}", a.robot))?;
+    let driver = a.link.driver()?;
     let (tx, cmds) = ChannelCommands::new();
     let mut cfg = RuntimeConfig::default();
     cfg.safety.state_timeout_s = a.state_timeout_ms * 1e-3;
@@ -703,7 +699,7 @@ fn calibrate(a: CalibrateArgs) -> Result<()> {
                 anyhow::ensure!(
                     t0.elapsed().as_secs_f64() < 5.0,
                     "no LowState from {} within 5 s",
-                    a.robot
+                    a.link.robot
                 );
                 std::thread::sleep(std::time::Duration::from_millis(10));
             }

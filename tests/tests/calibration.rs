@@ -5,7 +5,9 @@
 //! it, the same raw readings make the contacts wrong; a calibration for another robot or
 //! with a threshold outside the readings is refused before the UDP link opens.
 
-use cpgrl_e2e::{args, bins, last_json, run_to_end, scratch, serial, Bins, Proc};
+use cpgrl_e2e::{
+    args, bins, free_udp_port, last_json, run_to_end, scratch, serial, travelled, Bins, Proc,
+};
 use serde_json::Value;
 use std::path::Path;
 
@@ -24,11 +26,20 @@ fn policy() -> String {
         .to_string()
 }
 
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .expect("udp port")
+/// `deploy run` of the shipped forward policy (unsigned) against the sim at `addr`.
+fn run_args(addr: &str, extra: &[&str]) -> Vec<String> {
+    let mut a = args(&[
+        "run",
+        "--policy",
+        &policy(),
+        "--insecure-no-signature",
+        "--robot",
+        addr,
+        "--local-port",
+        "0",
+    ]);
+    a.extend(args(extra));
+    a
 }
 
 fn sim_a1(dir: &Path, bins: &Bins, name: &str, extra: &[&str]) -> (Proc, String) {
@@ -38,23 +49,6 @@ fn sim_a1(dir: &Path, bins: &Bins, name: &str, extra: &[&str]) -> (Proc, String)
     let p = Proc::spawn(dir, name, &bins.sim_a1, &a).expect("sim-a1");
     std::thread::sleep(std::time::Duration::from_millis(300));
     (p, addr)
-}
-
-/// x distance of the base between the first and the last ground-truth line, and whether
-/// the trunk or a thigh touched the ground (also while collapsed before the stand-up).
-fn travelled(log: &Path) -> (f64, bool) {
-    let text = std::fs::read_to_string(log).unwrap_or_default();
-    let truths: Vec<Value> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .filter(|v| v.get("pos").is_some())
-        .collect();
-    let fell = truths.iter().any(|v| v["fallen"].as_bool() == Some(true));
-    let x = |v: &Value| v["pos"][0].as_f64().unwrap_or(0.0);
-    match (truths.first(), truths.last()) {
-        (Some(a), Some(b)) => (x(b) - x(a), fell),
-        _ => (0.0, false),
-    }
 }
 
 /// A child with its stdin piped and stdout+stderr in `dir/<name>.log` (killed on drop).
@@ -134,22 +128,17 @@ struct Walk {
 
 fn walk(dir: &Path, bins: &Bins, name: &str, sim_extra: &[&str], contacts: &[&str]) -> Walk {
     let (mut sim, addr) = sim_a1(dir, bins, &format!("{name}-sim"), sim_extra);
-    let mut a = args(&[
-        "run",
-        "--policy",
-        &policy(),
-        "--insecure-no-signature",
-        "--robot",
+    let mut a = run_args(
         &addr,
-        "--local-port",
-        "0",
-        "--autostart",
-        "--seconds",
-        "8",
-        // sim-a1's clock is a sleep loop on the loaded test box.
-        "--state-timeout-ms",
-        "100",
-    ]);
+        &[
+            "--autostart",
+            "--seconds",
+            "8",
+            // sim-a1's clock is a sleep loop on the loaded test box.
+            "--state-timeout-ms",
+            "100",
+        ],
+    );
     a.extend(args(contacts));
     let (st, out) = run_to_end(dir, name, &bins.deploy, &a, 60).expect("deploy");
     sim.kill9();
@@ -306,21 +295,16 @@ fn calibrated_raw_foot_forces_behave_like_newtons() {
             &dir,
             name,
             &bins.deploy,
-            &args(&[
-                "run",
-                "--policy",
-                &policy(),
-                "--insecure-no-signature",
-                "--robot",
+            &run_args(
                 &addr,
-                "--local-port",
-                "0",
-                "--autostart",
-                "--seconds",
-                "2",
-                "--calibration",
-                &dir.join(file).display().to_string(),
-            ]),
+                &[
+                    "--autostart",
+                    "--seconds",
+                    "2",
+                    "--calibration",
+                    &dir.join(file).display().to_string(),
+                ],
+            ),
             30,
         )
         .expect("deploy");
@@ -347,23 +331,8 @@ fn calibrated_raw_foot_forces_behave_like_newtons() {
     let out = bad("missing", "missing.toml");
     assert!(out.contains("missing.toml"), "{out}");
     // No calibration at all on a real robot address.
-    let (st, out) = run_to_end(
-        &dir,
-        "none",
-        &bins.deploy,
-        &args(&[
-            "run",
-            "--policy",
-            &policy(),
-            "--insecure-no-signature",
-            "--robot",
-            &addr,
-            "--local-port",
-            "0",
-        ]),
-        30,
-    )
-    .expect("deploy");
+    let (st, out) =
+        run_to_end(&dir, "none", &bins.deploy, &run_args(&addr, &[]), 30).expect("deploy");
     assert!(
         !st.success() && out.contains("no contact calibration"),
         "{out}"

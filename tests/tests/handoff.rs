@@ -127,30 +127,6 @@ fn sim_a1(dir: &Path, bins: &Bins, name: &str) -> (Proc, String) {
     (p, addr)
 }
 
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .expect("udp port")
-}
-
-/// The x distance the simulated robot's base travelled (first to last ground truth line)
-/// and whether it fell.
-fn travelled(log: &Path) -> (f64, bool) {
-    let text = std::fs::read_to_string(log).unwrap_or_default();
-    let truths: Vec<Value> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .filter(|v| v.get("pos").is_some())
-        .collect();
-    let x = |v: &Value| v["pos"][0].as_f64().unwrap_or(0.0);
-    let fell = truths.iter().any(|v| v["fallen"].as_bool() == Some(true));
-    match (truths.first(), truths.last()) {
-        (Some(a), Some(b)) => (x(b) - x(a), fell),
-        _ => (0.0, false),
-    }
-}
-
 struct Secure {
     dir: PathBuf,
     bins: Bins,

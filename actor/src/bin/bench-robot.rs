@@ -35,15 +35,9 @@ struct Args {
     /// Which scheduling to measure (`both`: normal, then real-time, `--seconds` each).
     #[arg(long, value_enum, default_value = "both")]
     mode: Mode,
-    /// SCHED_FIFO priority of the 1 kHz thread in real-time mode.
-    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
-    rt_priority: i32,
-    /// Pin the 1 kHz thread to this CPU in real-time mode.
-    #[arg(long)]
-    rt_cpu: Option<usize>,
-    /// Spin before each 1 kHz deadline in real-time mode (µs).
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=1000))]
-    rt_spin_us: u32,
+    /// Real-time mode's priority, CPU and spin.
+    #[command(flatten)]
+    rt: deploy::runtime::RealtimeArgs,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -98,12 +92,7 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let a = Args::parse();
-    let rt = RealtimeRequest {
-        priority: a.rt_priority,
-        cpu: a.rt_cpu,
-        lock_memory: true,
-        spin_us: a.rt_spin_us,
-    };
+    let rt = a.rt.request();
     let head = serde_json::json!({
         "bench": "robot_runtime_vs_sim_a1_udp",
         "seconds": a.seconds,

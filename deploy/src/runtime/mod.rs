@@ -60,7 +60,7 @@ pub use config::RuntimeConfig;
 pub use control::Runtime;
 pub use error::RuntimeError;
 pub use prepare::{controller_config, prepare_policy, PreparedPolicy};
-pub use realtime::{RealtimeMode, RealtimeReport, RealtimeRequest};
+pub use realtime::{RealtimeArgs, RealtimeMode, RealtimeReport, RealtimeRequest};
 pub use setup::build;
 pub use shared::{Hooks, Shared, Status, TransitionEvent};
 pub use stats::{Histogram, RunReport, TickStats};

@@ -52,6 +52,34 @@ impl Default for RealtimeRequest {
     }
 }
 
+/// The real-time flags of `deploy run` and `bench-robot` (`--rt-priority`, `--rt-cpu`,
+/// `--rt-spin-us`), flattened into their clap arguments.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct RealtimeArgs {
+    /// SCHED_FIFO priority of the 1 kHz thread in real-time mode (the policy thread runs
+    /// 10 below).
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub rt_priority: i32,
+    /// Pin the 1 kHz thread to this CPU in real-time mode.
+    #[arg(long)]
+    pub rt_cpu: Option<usize>,
+    /// Spin before each 1 kHz deadline in real-time mode (µs).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=1000))]
+    pub rt_spin_us: u32,
+}
+
+impl RealtimeArgs {
+    /// The request these flags make (memory locked).
+    pub fn request(&self) -> RealtimeRequest {
+        RealtimeRequest {
+            priority: self.rt_priority,
+            cpu: self.rt_cpu,
+            lock_memory: true,
+            spin_us: self.rt_spin_us,
+        }
+    }
+}
+
 impl RealtimeRequest {
     /// The spin before each deadline.
     pub fn spin(&self) -> Duration {
