@@ -33,6 +33,10 @@ pub struct ActorSpec {
     pub seed: u64,
     /// Chunks older than this many policy versions are dropped by the learner.
     pub max_policy_lag: u64,
+    /// Synchronous schedule: a credit is spent only with a policy at least as new as the
+    /// version its header names (the learner releases credits after each publish).
+    #[serde(default)]
+    pub sync: bool,
     /// Start episodes at random lengths.
     pub stagger_episodes: bool,
     /// Names of the `reward_term_sums` entries of every chunk ([`crate::wire`]).

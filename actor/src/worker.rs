@@ -15,7 +15,9 @@
 //! - **No credit, no stepping.** The actor pauses while it holds no credit (learner slow,
 //!   dead or unreachable) instead of stepping ahead: data collected without a credit would be
 //!   stale by the time it could be sent. A credit is taken *before* collecting, so a chunk is
-//!   always collected with the newest policy known at that point.
+//!   always collected with the newest policy known at that point. With the synchronous
+//!   schedule (`spec.sync`) the actor also waits, credit in hand, until it holds the
+//!   version the credit's header names.
 //! - **Policies**: accepted when newer than the current one from the same learner incarnation,
 //!   or from a learner incarnation never seen before (a restarted learner is the authority; its
 //!   versions are monotonic when it resumed). Policies of an older incarnation are ignored.
@@ -421,7 +423,17 @@ pub fn run(args: &WorkerArgs, stop: Arc<AtomicBool>) -> Result<WorkerStats, Work
                 g = lock(&shared);
                 continue;
             }
-            if (g.newest.is_some() || !samplers.is_empty()) && g.gate.try_take() {
+            // The policy this chunk would be collected with; with the synchronous schedule
+            // it must be at least the version the credits name (same learner incarnation).
+            let ready = match &g.newest {
+                Some((h, _)) => Some((h.incarnation, h.policy_version)),
+                None if !samplers.is_empty() => Some((g.current_learner, version)),
+                None => None,
+            };
+            let fresh = ready.is_some_and(|(inc, v)| {
+                !spec.sync || inc != g.gate.learner_incarnation() || v >= g.learner_version
+            });
+            if fresh && g.gate.try_take() {
                 break;
             }
             g = shared

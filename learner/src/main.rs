@@ -266,9 +266,14 @@ struct Common {
     /// Drop chunks older than this many policy versions.
     #[arg(long)]
     max_policy_lag: Option<u64>,
-    /// Chunks each actor may have outstanding.
+    /// Chunks each actor may have outstanding (overlap schedule).
     #[arg(long)]
     credit_window: Option<u64>,
+    /// `sync`: actors collect only after the learner published the version they collect
+    /// with, one batch per version (no stale chunks; the default of `local`); `overlap`:
+    /// actors keep collecting while the learner updates (the default of `serve`).
+    #[arg(long)]
+    schedule: Option<learner::cluster::Schedule>,
     /// zenoh link lease (ms).
     #[arg(long)]
     lease_ms: Option<u64>,
@@ -355,8 +360,15 @@ struct TrainLine {
     vx_error: f64,
 }
 
-fn report(o: &learner::cluster::ServeOutcome) {
+/// The result line of `local` and `serve`; `stale_fraction` is the share of the chunks
+/// that reached the learner and were dropped as older than `--max-policy-lag`.
+fn report(o: &learner::cluster::ServeOutcome, schedule: learner::cluster::Schedule) {
     let last = o.history.last();
+    let c = &o.status.counters;
+    let stale = c.dropped_stale as f64 / c.received.max(1) as f64;
+    let exported = deploy::policy::PolicyFile::load(&o.policy_path)
+        .ok()
+        .map(|p| p.meta.policy_version);
     println!(
         "{}",
         serde_json::json!({
@@ -366,6 +378,9 @@ fn report(o: &learner::cluster::ServeOutcome) {
             "final": o.complete,
             "wall_s": (o.wall_s * 10.0).round() / 10.0,
             "mean_return": last.map_or(f64::NAN, |m| m.mean_return),
+            "exported_version": exported,
+            "schedule": schedule.to_string(),
+            "stale_fraction": (stale * 1e4).round() / 1e4,
             "counters": o.status.counters,
         })
     );
@@ -447,20 +462,23 @@ fn main() -> Result<()> {
             connect,
         } => {
             let mut o = common.options()?;
+            o.schedule = common.schedule.unwrap_or(learner::cluster::Schedule::Sync);
             if !connect.is_empty() {
                 o.connect = connect;
                 o.listen.clear();
             }
             eprintln!(
-                "single-node mode: {} actor processes × {} envs, batch {} envs × {} steps → {}",
+                "single-node mode: {} actor processes × {} envs, batch {} envs × {} steps, {} schedule → {}",
                 actors,
                 (o.cfg.num_envs / actors.max(1) as usize).max(1),
                 o.cfg.num_envs,
                 o.cfg.num_steps_per_env,
+                o.schedule,
                 o.cfg.out_dir().display()
             );
+            let schedule = o.schedule;
             let outcome = learner::local::run_local(o, actors)?;
-            report(&outcome);
+            report(&outcome, schedule);
         }
         Cmd::Serve {
             common,
@@ -470,6 +488,7 @@ fn main() -> Result<()> {
             actor_threads,
         } => {
             let mut o = common.options()?;
+            o.schedule = common.schedule.unwrap_or_default();
             if !connect.is_empty() {
                 o.connect = connect;
                 o.listen.clear();
@@ -483,8 +502,9 @@ fn main() -> Result<()> {
             if let Some(t) = actor_threads {
                 o.threads_per_actor = t;
             }
+            let schedule = o.schedule;
             let outcome = learner::cluster::serve(o)?;
-            report(&outcome);
+            report(&outcome, schedule);
         }
         Cmd::Actor {
             connect,

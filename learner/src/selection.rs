@@ -69,6 +69,10 @@ pub struct SelectionConfig {
     pub h: f64,
     /// Swing clearance g_c (m).
     pub g_c: f64,
+    /// Export the best evaluated snapshot as the run's `policy.safetensors` (and
+    /// `policy/final`) instead of the last policy; the last goes to
+    /// `policy_final.safetensors`. Needs `interval > 0`; not with `average_snapshots`.
+    pub export_best: bool,
 }
 
 impl Default for SelectionConfig {
@@ -82,6 +86,7 @@ impl Default for SelectionConfig {
             measure_from_s: 5.0,
             h: 0.30,
             g_c: 0.07,
+            export_best: false,
         }
     }
 }
@@ -89,10 +94,13 @@ impl Default for SelectionConfig {
 impl SelectionConfig {
     /// Check every value (only when evaluation is on).
     pub fn validate(&self) -> Result<(), SelectionError> {
+        let bad = |m: String| Err(SelectionError::Config(m));
         if self.interval == 0 {
+            if self.export_best {
+                return bad("export_best needs interval > 0".into());
+            }
             return Ok(());
         }
-        let bad = |m: String| Err(SelectionError::Config(m));
         if self.commands.is_empty() {
             return bad("commands must not be empty".into());
         }
@@ -354,6 +362,14 @@ impl Selector {
     /// The best snapshot so far.
     pub fn best(&self) -> Option<&SnapshotScore> {
         self.best.as_ref()
+    }
+
+    /// The best snapshot's policy file, when there is one.
+    pub fn best_policy(&self) -> Result<Option<PolicyFile>, SelectionError> {
+        if self.best.is_none() {
+            return Ok(None);
+        }
+        Ok(Some(PolicyFile::load(self.dir.join(Self::BEST_POLICY))?))
     }
 
     fn evaluated(&self, it: u64) -> bool {

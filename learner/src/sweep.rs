@@ -61,6 +61,9 @@ pub struct TrainSummary {
     pub chunks_received: u64,
     /// Of those, dropped as older than `--max-policy-lag`.
     pub chunks_dropped_stale: u64,
+    /// Policy version of the exported `policy.safetensors` (the best evaluated snapshot
+    /// with `[eval] export_best`; None when not reported).
+    pub exported_version: Option<u64>,
 }
 
 impl TrainSummary {
@@ -81,6 +84,7 @@ pub fn parse_train(text: &str) -> Result<TrainSummary, SweepError> {
         complete: v["final"].as_bool().unwrap_or(true),
         chunks_received: v["counters"]["received"].as_u64().unwrap_or(0),
         chunks_dropped_stale: v["counters"]["dropped_stale"].as_u64().unwrap_or(0),
+        exported_version: v["exported_version"].as_u64(),
     })
 }
 
@@ -141,14 +145,17 @@ impl SeedResult {
 /// The Markdown table of a sweep, with a last line counting the seeds that walk.
 pub fn table(results: &[SeedResult]) -> String {
     let mut s = String::from(
-        "| seed | iterations | train wall (min) | chunks dropped stale | vx (m/s) | vx std | falls | walks |\n|---|---|---|---|---|---|---|---|\n",
+        "| seed | iterations | exported version | train wall (min) | chunks dropped stale | vx (m/s) | vx std | falls | walks |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         s += &format!(
-            "| {} | {}{} | {:.1} | {} of {} ({:.0} %) | {:.3} | {:.3} | {}/{} | {} |\n",
+            "| {} | {}{} | {} | {:.1} | {} of {} ({:.0} %) | {:.3} | {:.3} | {}/{} | {} |\n",
             r.seed,
             r.train.iterations,
             if r.train.complete { "" } else { " (stopped)" },
+            r.train
+                .exported_version
+                .map_or("–".to_string(), |v| v.to_string()),
             r.train.wall_s / 60.0,
             r.train.chunks_dropped_stale,
             r.train.chunks_received,

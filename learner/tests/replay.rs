@@ -80,6 +80,7 @@ fn policy_sha_after_replay(tag: &str) -> String {
     cfg.max_minutes = 0.0;
     cfg.save_interval = 1;
     cfg.average_snapshots = 3;
+    cfg.eval = Default::default();
     cfg.ppo.value_warmup_iterations = 1;
     let out = std::env::temp_dir().join(format!("cpgrl-replay-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);

@@ -173,8 +173,37 @@ fn a_worse_snapshot_does_not_replace_the_best() {
     assert_eq!(sel.history().len(), 2);
 }
 
+/// `export_best`: the run's `policy.safetensors` is the best evaluated snapshot, byte for
+/// byte, and the last iteration's policy goes to `policy_final.safetensors`.
+#[test]
+fn export_best_writes_the_best_snapshot_as_the_run_policy() {
+    let dir = scratch("export");
+    let mut cfg = tiny(&dir, 4);
+    cfg.eval.export_best = true;
+    cfg.validate().unwrap();
+    Runner::new(cfg, false).unwrap().train(false).unwrap();
+    let b = best(&dir);
+    let exported = std::fs::read(dir.join("policy.safetensors")).unwrap();
+    assert_eq!(
+        exported,
+        std::fs::read(dir.join(Selector::BEST_POLICY)).unwrap()
+    );
+    let file = PolicyFile::from_bytes(&exported).unwrap();
+    assert_eq!(file.meta.policy_version, b.policy_version);
+    assert!(file.meta.is_final());
+    let last = PolicyFile::load(dir.join("policy_final.safetensors")).unwrap();
+    assert_eq!(last.meta.policy_version, 4);
+}
+
 #[test]
 fn eval_section_is_validated() {
+    let e = TrainConfig::from_toml_str("[eval]\nexport_best = true\n").unwrap_err();
+    assert!(e.to_string().contains("export_best needs interval"), "{e}");
+    let e = TrainConfig::from_toml_str(
+        "average_snapshots = 3\n[eval]\ninterval = 5\nexport_best = true\n",
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("set one"), "{e}");
     let e = TrainConfig::from_toml_str("[eval]\ninterval = 5\ncommands = []\n").unwrap_err();
     assert!(e.to_string().contains("commands"), "{e}");
     let e = TrainConfig::from_toml_str("[eval]\ninterval = 5\nbogus = 1\n").unwrap_err();

@@ -19,6 +19,7 @@ fn reads_recorded_eval_and_learner_output() {
     assert!(t.iterations > 0 && t.wall_s > 0.0, "{t:?}");
     assert_eq!((t.chunks_received, t.chunks_dropped_stale), (31, 6));
     assert!((t.stale_fraction() - 6.0 / 31.0).abs() < 1e-12);
+    assert_eq!(t.exported_version, None, "recorded before the key existed");
     // Not result lines: a refusal, not a panic.
     assert!(sweep::parse_eval("no json here\n{\"vx\": 1}\n").is_err());
     assert!(sweep::parse_train(EVAL_OUT).is_err());
@@ -34,6 +35,7 @@ fn table_counts_the_seeds_that_walk_and_the_plot_is_written() {
             complete: true,
             chunks_received: 800,
             chunks_dropped_stale: 200,
+            exported_version: (seed == 1).then_some(275),
         },
         eval: EvalSummary {
             vx_star: 0.5,
@@ -55,9 +57,10 @@ fn table_counts_the_seeds_that_walk_and_the_plot_is_written() {
     );
     let t = sweep::table(&rs);
     assert!(
-        t.contains("| 1 | 300 | 20.0 | 200 of 800 (25 %) | 0.490 | 0.010 | 0/10 | yes |"),
+        t.contains("| 1 | 300 | 275 | 20.0 | 200 of 800 (25 %) | 0.490 | 0.010 | 0/10 | yes |"),
         "{t}"
     );
+    assert!(t.contains("| 2 | 300 | – | 20.0 |"), "{t}");
     assert!(t.contains("1 of 4 seeds walk"), "{t}");
     let png = std::env::temp_dir().join(format!("cpgrl-sweep-{}.png", std::process::id()));
     sweep::plot(&rs, 0.5, &png).unwrap();

@@ -147,7 +147,7 @@ fn local_mode_trains_with_two_actor_processes() {
     assert!(text.contains("average_snapshots"));
     std::fs::write(&c.config, text).unwrap();
     let t0 = Instant::now();
-    let mut learner = c.local(&["--max-policy-lag", "2"]);
+    let mut learner = c.local(&["--max-policy-lag", "2", "--schedule", "overlap"]);
     let st = learner.wait_exit(90).unwrap();
     assert!(st.success(), "learner local failed:\n{}", learner.tail());
     let s = status(&c.run_dir).expect("status");
@@ -180,6 +180,45 @@ fn local_mode_trains_with_two_actor_processes() {
         assert!(c.dir.join("run").join(format!("actor-{id}.log")).exists());
     }
     eprintln!("local mode: {:.1} s, {s}", t0.elapsed().as_secs_f64());
+}
+
+/// `learner local`'s default, the synchronous schedule, with a lag bound of 0: every
+/// batch is exactly one chunk from each actor, collected with the version it trains
+/// (no consumed chunk is older than the newest version, none is dropped as stale), the
+/// accounting balances and the result line reports the schedule and a stale fraction of 0.
+#[test]
+fn local_sync_schedule_collects_every_chunk_with_the_newest_policy() {
+    let _g = serial();
+    let _t = Timer::start();
+    let c = Cluster::new("local-sync", 8, 6, 3);
+    let mut learner = c.local(&["--max-policy-lag", "0"]);
+    let st = learner.wait_exit(90).unwrap();
+    assert!(st.success(), "learner local failed:\n{}", learner.tail());
+    let s = status(&c.run_dir).expect("status");
+    assert_eq!(s["finished"], true);
+    assert_eq!(s["iteration"], 6);
+    assert!(balanced(&s), "accounting: {s}");
+    assert_eq!(
+        counter(&s, "consumed"),
+        12,
+        "2 chunks of 4 envs per batch: {s}"
+    );
+    assert_eq!(counter(&s, "dropped_stale"), 0, "{s}");
+    assert_eq!(counter(&s, "max_consumed_lag"), 0, "{s}");
+    assert_eq!(counter(&s, "sum_consumed_lag"), 0, "{s}");
+    assert_eq!(counter(&s, "rejected"), 0, "{s}");
+    // One chunk from each actor in every batch.
+    let csv = std::fs::read_to_string(c.run_dir.join("cluster.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 6, "{csv}");
+    for r in &rows {
+        let f: Vec<&str> = r.split(',').collect();
+        assert_eq!((f[10], f[11]), ("2", "8"), "batch chunks, envs: {r}");
+    }
+    let out = std::fs::read_to_string(c.dir.join("learner-local.log")).unwrap_or_default();
+    let line = last_json(&out).unwrap_or_else(|| panic!("no result line in {out:?}"));
+    assert_eq!(line["schedule"], "sync", "{line}");
+    assert_eq!(line["stale_fraction"], 0.0, "{line}");
 }
 
 /// An asymmetric actor-critic (minimal policy, full critic) over the wire: the actor

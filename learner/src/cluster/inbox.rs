@@ -59,6 +59,8 @@ pub(super) struct Member {
     pub(super) sent_grant: u64,
     pub(super) last_sent: Option<Instant>,
     pub(super) last_arrival: Instant,
+    /// Environments in this incarnation's last chunk (None before its first).
+    pub(super) chunk_envs: Option<u32>,
 }
 
 impl Member {
@@ -70,10 +72,16 @@ impl Member {
             sent_grant: 0,
             last_sent: None,
             last_arrival: Instant::now(),
+            chunk_envs: None,
         }
     }
     pub(super) fn grant(&self, window: u64) -> u64 {
         self.arrived - self.in_pending + self.reclaimed + window
+    }
+    /// Credits granted whose chunk has not arrived (nor been reclaimed).
+    pub(super) fn inflight(&self) -> u64 {
+        self.sent_grant
+            .saturating_sub(self.arrived + self.reclaimed)
     }
 }
 
@@ -92,6 +100,9 @@ pub(super) struct State {
     pub(super) seq: SeqFilter,
     pub(super) version: u64,
     pub(super) oldest_known_version: u64,
+    /// Synchronous schedule: the learner took a batch and has not yet published the
+    /// version it trains from it; credits are held meanwhile.
+    pub(super) updating: bool,
 }
 
 pub(super) struct Shared {
@@ -193,6 +204,7 @@ pub(super) fn on_trajectory(
     };
     m.arrived += 1;
     m.last_arrival = Instant::now();
+    m.chunk_envs = Some(chunk.n_envs);
     let shape_ok = chunk.n_steps == exp.steps
         && chunk.obs_dim == exp.obs_dim
         && chunk.act_dim as usize == NUM_ACTIONS
@@ -308,12 +320,14 @@ pub struct ServeOutcome {
 
 /// Wait until the pending chunks hold at least `num_envs` environments, then take the
 /// smallest run of whole chunks (arrival order) that does, counting them consumed; `None`
-/// when `stop` is set first. While waiting, `on_wait(state, pending_envs)` runs at least
+/// when `stop` is set first. With `sync` the state is marked `updating` (credits held
+/// until the next publish). While waiting, `on_wait(state, pending_envs)` runs at least
 /// every 200 ms (status file, log line).
 pub(super) fn take_batch(
     shared: &Shared,
     num_envs: usize,
     max_policy_lag: u64,
+    sync: bool,
     stop: &AtomicBool,
     mut on_wait: impl FnMut(&State, usize),
 ) -> Option<Vec<Pending>> {
@@ -339,6 +353,7 @@ pub(super) fn take_batch(
                 }
                 got.push(p);
             }
+            st.updating = sync;
             return Some(got);
         }
         if stop.load(Ordering::Relaxed) {

@@ -16,6 +16,16 @@
 //! (router restart) are reclaimed after `credit_timeout` without arrivals. Credit headers carry
 //! the learner's current policy version, so an actor that missed a policy re-fetches it.
 //!
+//! **Schedules** ([`Schedule`]). *Overlap* uses the window rule above: actors collect while
+//! the learner updates, so a chunk can be a version or more old when it is consumed. *Sync*
+//! (`learner local`'s default) replaces it: grants are held from the moment a batch is
+//! taken until the next version is published, then topped up so that the chunks pending
+//! plus those granted and not yet arrived cover one batch (`num_envs` environments), to
+//! the actors with the fewest in flight ([`credits::sync_top_up`]); the spec tells actors
+//! to spend such a credit only with a policy at least as new as the version in its header.
+//! Every chunk is then collected with the version it is consumed under, and none is
+//! collected to be dropped; on one node, actors and update take turns on the cores.
+//!
 //! **Accounting** (every trajectory sample that reaches the subscriber lands in exactly one
 //! bucket): `received = consumed + dropped_stale + rejected + discarded_dead + pending`.
 //! - rejected: undecodable ([`broker::msg::RejectCounters`] reason), key/sender mismatch, duplicate or
@@ -51,5 +61,5 @@ pub mod run;
 pub mod source;
 
 pub use inbox::{Counters, ServeOutcome, Status};
-pub use options::{actor_spec, ClusterError, PublishLog, ServeOptions};
+pub use options::{actor_spec, ClusterError, PublishLog, Schedule, ServeOptions};
 pub use run::serve;

@@ -58,6 +58,43 @@ pub(crate) fn zerr(e: zenoh::Error) -> ClusterError {
     ClusterError::Zenoh(e.to_string())
 }
 
+/// When actors collect relative to the learner's update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// Actors keep collecting while the learner updates, up to `credit_window` chunks
+    /// each; a chunk is as old as the versions published while it waited (bounded by
+    /// `max_policy_lag`). For actors on their own hosts.
+    #[default]
+    Overlap,
+    /// Credits are held while the learner updates and released after it publishes the
+    /// next version, just enough for one batch (`num_envs` environments); an actor
+    /// collects a chunk only with the policy version its credit names. Every chunk is
+    /// collected with the newest policy (lag 0) and none is collected to be dropped. For
+    /// one node, where actors and learner share the cores.
+    Sync,
+}
+
+impl std::fmt::Display for Schedule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Overlap => "overlap",
+            Self::Sync => "sync",
+        })
+    }
+}
+
+impl std::str::FromStr for Schedule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "overlap" => Ok(Self::Overlap),
+            "sync" => Ok(Self::Sync),
+            _ => Err(format!("schedule {s:?}: expected \"sync\" or \"overlap\"")),
+        }
+    }
+}
+
 /// How to serve one run.
 #[derive(Debug, Clone)]
 pub struct ServeOptions {
@@ -73,8 +110,10 @@ pub struct ServeOptions {
     pub resume: bool,
     /// Chunks older than this many versions are dropped.
     pub max_policy_lag: u64,
-    /// Chunks an actor may have outstanding.
+    /// Chunks an actor may have outstanding ([`Schedule::Overlap`]).
     pub credit_window: u64,
+    /// Overlapped or synchronous collection.
+    pub schedule: Schedule,
     /// Reclaim an actor's outstanding credits after this long without a chunk from it.
     pub credit_timeout: Duration,
     /// zenoh link lease (ms).
@@ -115,6 +154,7 @@ impl ServeOptions {
             resume: false,
             max_policy_lag: 4,
             credit_window: 2,
+            schedule: Schedule::Overlap,
             credit_timeout: Duration::from_secs(20),
             lease_ms: session::DEFAULT_LEASE_MS,
             envs_per_actor,
@@ -143,6 +183,7 @@ pub fn actor_spec(opts: &ServeOptions) -> Result<ActorSpec, ClusterError> {
         threads_per_actor: opts.threads_per_actor,
         seed: cfg.seed,
         max_policy_lag: opts.max_policy_lag,
+        sync: opts.schedule == Schedule::Sync,
         stagger_episodes: cfg.stagger_episodes,
         reward_terms: term_sum_names(cfg.env.reward.term_names()),
         env: cfg.env.clone(),

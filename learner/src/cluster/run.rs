@@ -2,9 +2,9 @@
 //! liveliness subscribers, credits) and train it with [`crate::train::train`].
 
 use super::broadcast::Broadcaster;
-use super::credits::credit_loop;
+use super::credits::{credit_loop, CreditRule};
 use super::inbox::{on_liveliness, on_trajectory, Counters, Expect, ServeOutcome, Shared, State};
-use super::options::{actor_spec, open_session, zerr, ClusterError, ServeOptions};
+use super::options::{actor_spec, open_session, zerr, ClusterError, Schedule, ServeOptions};
 use super::source::ZenohSource;
 use crate::runner::{policy_meta, RunnerError};
 use crate::train;
@@ -79,6 +79,7 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
             seq: SeqFilter::new(),
             version: ppo.policy_version,
             oldest_known_version: ppo.policy_version,
+            updating: false,
         }),
         cv: Condvar::new(),
         rejects: RejectCounters::new(),
@@ -164,8 +165,14 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
     let credit_thread = {
         let (shared, keys, codec, session) =
             (shared.clone(), keys.clone(), codec.clone(), session.clone());
-        let (window, timeout, stop) =
-            (opts.credit_window, opts.credit_timeout, credit_stop.clone());
+        let rule = match opts.schedule {
+            Schedule::Overlap => CreditRule::Window(opts.credit_window),
+            Schedule::Sync => CreditRule::Sync {
+                num_envs: cfg.num_envs,
+                default_chunk_envs: opts.envs_per_actor as u32,
+            },
+        };
+        let (timeout, stop) = (opts.credit_timeout, credit_stop.clone());
         std::thread::Builder::new()
             .name("credits".into())
             .spawn(move || {
@@ -176,7 +183,7 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
                     &session,
                     &rt,
                     incarnation,
-                    window,
+                    rule,
                     timeout,
                     &stop,
                     HashMap::new(),
@@ -205,6 +212,7 @@ pub fn serve(opts: ServeOptions) -> Result<ServeOutcome, ClusterError> {
         bc,
         num_envs: cfg.num_envs,
         max_policy_lag: opts.max_policy_lag,
+        sync: opts.schedule == Schedule::Sync,
         out: out.clone(),
         metrics_pub,
         counters_csv,

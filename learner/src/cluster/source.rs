@@ -35,6 +35,8 @@ pub struct ZenohSource {
     pub(super) bc: Broadcaster,
     pub(super) num_envs: usize,
     pub(super) max_policy_lag: u64,
+    /// [`super::Schedule::Sync`].
+    pub(super) sync: bool,
     pub(super) out: PathBuf,
     pub(super) metrics_pub: zenoh::pubsub::Publisher<'static>,
     pub(super) counters_csv: std::io::BufWriter<std::fs::File>,
@@ -209,6 +211,8 @@ impl RolloutSource for ZenohSource {
         {
             let mut st = lock(&self.shared);
             st.oldest_known_version = self.bc.ring.front().map_or(0, |r| r.0);
+            // Sync: the new version is out; release the credits for the next batch.
+            st.updating = false;
         }
         self.shared.cv.notify_all();
         Ok(())
@@ -223,22 +227,29 @@ impl RolloutSource for ZenohSource {
         let (shared, incarnation, out) = (self.shared.clone(), self.incarnation, self.out.clone());
         let (last_status, last_wait_log) = (&mut self.last_status, &mut self.last_wait_log);
         let num_envs = self.num_envs;
-        let taken = take_batch(&shared, num_envs, self.max_policy_lag, stop, |st, cols| {
-            // Keep the status file current while training waits (membership changes).
-            if last_status.elapsed() > Duration::from_millis(500) {
-                let _ = write_status(&out, &status_from(st, &shared, incarnation, ppo, false));
-                *last_status = Instant::now();
-            }
-            if last_wait_log.elapsed() > Duration::from_secs(10) {
-                tracing::info!(
-                    live = st.live.len(),
-                    pending_envs = cols,
-                    need = num_envs,
-                    "waiting for trajectories"
-                );
-                *last_wait_log = Instant::now();
-            }
-        });
+        let taken = take_batch(
+            &shared,
+            num_envs,
+            self.max_policy_lag,
+            self.sync,
+            stop,
+            |st, cols| {
+                // Keep the status file current while training waits (membership changes).
+                if last_status.elapsed() > Duration::from_millis(500) {
+                    let _ = write_status(&out, &status_from(st, &shared, incarnation, ppo, false));
+                    *last_status = Instant::now();
+                }
+                if last_wait_log.elapsed() > Duration::from_secs(10) {
+                    tracing::info!(
+                        live = st.live.len(),
+                        pending_envs = cols,
+                        need = num_envs,
+                        "waiting for trajectories"
+                    );
+                    *last_wait_log = Instant::now();
+                }
+            },
+        );
         let Some(taken) = taken else {
             return Ok(false);
         };

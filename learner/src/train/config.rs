@@ -146,6 +146,11 @@ impl TrainConfig {
         if self.average_snapshots == 1 {
             return bad("average_snapshots must be 0 (off) or ≥ 2");
         }
+        if self.average_snapshots >= 2 && self.eval.export_best {
+            return bad(
+                "[eval] export_best and average_snapshots both choose policy.safetensors: set one",
+            );
+        }
         if let Some(lr) = self.ppo.critic_learning_rate {
             if !lr.is_finite() || lr <= 0.0 {
                 return bad("ppo.critic_learning_rate must be finite and > 0");

@@ -47,7 +47,8 @@ pub trait RolloutSource {
         None
     }
     /// The run ended and `policy.safetensors` is written: `average` is what it holds when
-    /// that is the weight average of the last save points rather than `ppo`'s own policy;
+    /// that is not `ppo`'s own policy (the weight average of the last save points, or the
+    /// best evaluated snapshot with `[eval] export_best`);
     /// `complete` is false when `stop` ended it before its iteration or time budget (the
     /// file then says `"final": false`, and nothing may announce it as the final policy).
     fn finish(
@@ -178,7 +179,8 @@ pub fn train(
     }
     bar.finish();
     artifacts::save_checkpoint(ppo, cfg, meta, out, source.mode())?;
-    if sel.due_final(ppo.iteration) {
+    // (An interrupted run stops without it: the resumed run evaluates where it ends.)
+    if complete && sel.due_final(ppo.iteration) {
         sel.evaluate(
             &ppo.export_policy(meta.clone())?,
             ppo.iteration,
@@ -191,7 +193,19 @@ pub fn train(
         last_meta.final_policy = Some(false);
     }
     let last = ppo.export_policy(last_meta)?;
-    let avg = artifacts::write_final_policy(cfg, out, ppo.iteration, &last)?;
+    let mut avg = artifacts::write_final_policy(cfg, out, ppo.iteration, &last)?;
+    if complete && cfg.eval.export_best {
+        if let (Some(best), Some(row)) = (sel.best_policy()?, sel.best()) {
+            last.write_atomic(out.join("policy_final.safetensors"))?;
+            best.write_atomic(out.join("policy.safetensors"))?;
+            tracing::info!(
+                iteration = row.iteration,
+                score = row.score,
+                "policy.safetensors is the best evaluated snapshot"
+            );
+            avg = Some(best);
+        }
+    }
     source.finish(ppo, avg.as_ref(), complete)?;
     let policy_path = out.join("policy.safetensors");
     let png = log.finish()?;
