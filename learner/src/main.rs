@@ -269,9 +269,9 @@ struct Common {
     /// Chunks each actor may have outstanding (overlap schedule).
     #[arg(long)]
     credit_window: Option<u64>,
-    /// `sync`: actors collect only after the learner published the version they collect
-    /// with, one batch per version (no stale chunks; the default of `local`); `overlap`:
-    /// actors keep collecting while the learner updates (the default of `serve`).
+    /// `overlap` (default): actors keep collecting while the learner updates; `sync`:
+    /// actors collect only after the learner published the version they collect with,
+    /// one batch per version (no stale chunks).
     #[arg(long)]
     schedule: Option<learner::cluster::Schedule>,
     /// zenoh link lease (ms).
@@ -462,7 +462,7 @@ fn main() -> Result<()> {
             connect,
         } => {
             let mut o = common.options()?;
-            o.schedule = common.schedule.unwrap_or(learner::cluster::Schedule::Sync);
+            o.schedule = common.schedule.unwrap_or_default();
             if !connect.is_empty() {
                 o.connect = connect;
                 o.listen.clear();

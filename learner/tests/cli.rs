@@ -63,8 +63,8 @@ fn config_print_shows_the_resolved_recipe_beside_the_defaults() {
     };
     // From the task file, from base/walk.toml, from base/run.toml, and a code default.
     assert_eq!(
-        line("eval.export_best"),
-        "eval.export_best = true  # default: false"
+        line("average_snapshots"),
+        "average_snapshots = 3  # default: 0"
     );
     assert_eq!(
         line("ppo.entropy_coef"),

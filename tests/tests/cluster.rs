@@ -182,7 +182,7 @@ fn local_mode_trains_with_two_actor_processes() {
     eprintln!("local mode: {:.1} s, {s}", t0.elapsed().as_secs_f64());
 }
 
-/// `learner local`'s default, the synchronous schedule, with a lag bound of 0: every
+/// `learner local --schedule sync` with a lag bound of 0: every
 /// batch is exactly one chunk from each actor, collected with the version it trains
 /// (no consumed chunk is older than the newest version, none is dropped as stale), the
 /// accounting balances and the result line reports the schedule and a stale fraction of 0.
@@ -191,7 +191,7 @@ fn local_sync_schedule_collects_every_chunk_with_the_newest_policy() {
     let _g = serial();
     let _t = Timer::start();
     let c = Cluster::new("local-sync", 8, 6, 3);
-    let mut learner = c.local(&["--max-policy-lag", "0"]);
+    let mut learner = c.local(&["--schedule", "sync", "--max-policy-lag", "0"]);
     let st = learner.wait_exit(90).unwrap();
     assert!(st.success(), "learner local failed:\n{}", learner.tail());
     let s = status(&c.run_dir).expect("status");

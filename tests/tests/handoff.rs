@@ -29,7 +29,7 @@ fn warm_config(dir: &Path, iterations: u64) -> PathBuf {
     let text = format!(
         "extends = \"{base}\"\nname = \"handoff\"\nout_dir = \"{out}\"\nnum_envs = 64\n\
          max_iterations = {iterations}\nmax_minutes = 0\nsave_interval = 1\naverage_snapshots = 0\n\
-         init_policy = \"{init}\"\n[eval]\ninterval = 0\nexport_best = false\n",
+         init_policy = \"{init}\"\n",
         base = ws.join("configs/train/forward_cpu.toml").display(),
         out = dir.join("run").display(),
         init = ws

@@ -5,7 +5,8 @@
 //! target/release/sweep --seeds 1-5 [--config configs/train/forward_cpu.toml] [--actors 2]
 //!     [--vx 0.5] [--out runs/sweep/<config name>] [-- <more learner local flags>]
 //! ```
-//! Per seed: `learner local --config C --actors A --seed S --out OUT/seed-S --quiet …`, then `eval OUT/seed-S/policy.safetensors --vx V --out
+//! Per seed: `learner local --config C --actors A --max-policy-lag 1 --seed S --out
+//! OUT/seed-S --quiet …`, then `eval OUT/seed-S/policy.safetensors --vx V --out
 //! OUT/seed-S/eval`, both next to this binary. Writes `OUT/sweep.md` (the table, the machine
 //! and the wall time), `OUT/sweep.json` and `OUT/vx_per_seed.png`, rewritten after every seed,
 //! and prints one summary line per seed. A seed whose policy already has an evaluation in
@@ -33,9 +34,9 @@ struct Cli {
     /// Actor processes.
     #[arg(long, default_value_t = 2)]
     actors: u32,
-    /// `--max-policy-lag` for the learner (default: the learner's).
-    #[arg(long)]
-    max_policy_lag: Option<u64>,
+    /// `--max-policy-lag` of the learner.
+    #[arg(long, default_value_t = 1)]
+    max_policy_lag: u64,
     /// Forward command of the evaluation (m/s).
     #[arg(long, default_value_t = 0.5)]
     vx: f64,
@@ -126,15 +127,14 @@ fn main() -> Result<()> {
                 cli.config.display().to_string(),
                 "--actors".into(),
                 cli.actors.to_string(),
+                "--max-policy-lag".into(),
+                cli.max_policy_lag.to_string(),
                 "--seed".into(),
                 seed.to_string(),
                 "--out".into(),
                 seed_dir.display().to_string(),
                 "--quiet".into(),
             ];
-            if let Some(l) = cli.max_policy_lag {
-                a.extend(["--max-policy-lag".into(), l.to_string()]);
-            }
             a.extend(cli.learner_args.iter().cloned());
             sweep::parse_train(&run(&learner, &a, &train_log)?)?
         };
@@ -172,13 +172,12 @@ fn main() -> Result<()> {
         );
         results.push(r);
         let md = format!(
-            "# Seed sweep: {}\n\n{} seeds × `learner local --actors {}{}{}`; eval at vx* {} \
+            "# Seed sweep: {}\n\n{} seeds × `learner local --actors {} --max-policy-lag {}{}`; eval at vx* {} \
              (10 seeds × 20 s). Machine: {}. Sweep wall time so far: {:.1} min.\n\n{}",
             cli.config.display(),
             seeds.len(),
             cli.actors,
-            cli.max_policy_lag
-                .map_or(String::new(), |l| format!(" --max-policy-lag {l}")),
+            cli.max_policy_lag,
             cli.learner_args
                 .iter()
                 .map(|x| format!(" {x}"))

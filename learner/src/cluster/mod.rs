@@ -18,7 +18,7 @@
 //!
 //! **Schedules** ([`Schedule`]). *Overlap* uses the window rule above: actors collect while
 //! the learner updates, so a chunk can be a version or more old when it is consumed. *Sync*
-//! (`learner local`'s default) replaces it: grants are held from the moment a batch is
+//! replaces it: grants are held from the moment a batch is
 //! taken until the next version is published, then topped up so that the chunks pending
 //! plus those granted and not yet arrived cover one batch (`num_envs` environments), to
 //! the actors with the fewest in flight ([`credits::sync_top_up`]); the spec tells actors
