@@ -94,6 +94,18 @@ impl Cluster {
         Proc::spawn(&self.dir, "learner-local", &self.bins.learner, &a).expect("learner local")
     }
 
+    /// Run `learner local` with `extra` to its end (90 s at most), require success, a
+    /// finished status of `iterations` iterations, and return that status.
+    fn local_to_end(&self, extra: &[&str], iterations: u64) -> serde_json::Value {
+        let mut learner = self.local(extra);
+        let st = learner.wait_exit(90).unwrap();
+        assert!(st.success(), "learner local failed:\n{}", learner.tail());
+        let s = status(&self.run_dir).expect("status");
+        assert_eq!(s["finished"], true, "{s}");
+        assert_eq!(s["iteration"], iterations, "{s}");
+        s
+    }
+
     fn actor(&self, id: u32) -> Proc {
         Proc::spawn(
             &self.dir,
@@ -147,12 +159,7 @@ fn local_mode_trains_with_two_actor_processes() {
     assert!(text.contains("average_snapshots"));
     std::fs::write(&c.config, text).unwrap();
     let t0 = Instant::now();
-    let mut learner = c.local(&["--max-policy-lag", "2", "--schedule", "overlap"]);
-    let st = learner.wait_exit(90).unwrap();
-    assert!(st.success(), "learner local failed:\n{}", learner.tail());
-    let s = status(&c.run_dir).expect("status");
-    assert_eq!(s["finished"], true);
-    assert_eq!(s["iteration"], 6);
+    let s = c.local_to_end(&["--max-policy-lag", "2", "--schedule", "overlap"], 6);
     assert!(version(&s) >= 6, "{s}");
     assert!(balanced(&s), "accounting: {s}");
     assert!(counter(&s, "consumed") >= 12, "{s}");
@@ -191,12 +198,7 @@ fn local_sync_schedule_collects_every_chunk_with_the_newest_policy() {
     let _g = serial();
     let _t = Timer::start();
     let c = Cluster::new("local-sync", 8, 6, 3);
-    let mut learner = c.local(&["--schedule", "sync", "--max-policy-lag", "0"]);
-    let st = learner.wait_exit(90).unwrap();
-    assert!(st.success(), "learner local failed:\n{}", learner.tail());
-    let s = status(&c.run_dir).expect("status");
-    assert_eq!(s["finished"], true);
-    assert_eq!(s["iteration"], 6);
+    let s = c.local_to_end(&["--schedule", "sync", "--max-policy-lag", "0"], 6);
     assert!(balanced(&s), "accounting: {s}");
     assert_eq!(
         counter(&s, "consumed"),

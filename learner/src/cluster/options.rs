@@ -59,8 +59,7 @@ pub(crate) fn zerr(e: zenoh::Error) -> ClusterError {
 }
 
 /// When actors collect relative to the learner's update.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Schedule {
     /// Actors keep collecting while the learner updates, up to `credit_window` chunks
     /// each; a chunk is as old as the versions published while it waited (bounded by
@@ -70,8 +69,8 @@ pub enum Schedule {
     /// Credits are held while the learner updates and released after it publishes the
     /// next version, just enough for one batch (`num_envs` environments); an actor
     /// collects a chunk only with the policy version its credit names. Every chunk is
-    /// collected with the newest policy (lag 0) and none is collected to be dropped. For
-    /// one node, where actors and learner share the cores.
+    /// collected with the newest policy (lag 0) and none is collected to be dropped; on
+    /// a shared node the update and collection then take turns on the cores.
     Sync,
 }
 
