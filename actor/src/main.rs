@@ -4,7 +4,7 @@
 //! actor --connect tcp/127.0.0.1:7447 --run <run_id> --id <u32> [--envs N] [--threads T]
 //!       [--seed S] [--lease-ms 3000] [--zenoh-config client.json5]
 //!       [--tls-ca ca.pem --tls-cert c.pem --tls-key k.pem]
-//!       [--trust-key <hex public key>]… [--max-chunks K]
+//!       [--trust-key <hex public key>]… [--max-chunks K] [--parent-pid PID]
 //! ```
 //! `--zenoh-config` is a zenoh JSON5 client config (e.g. `configs/zenoh/client-tls.json5`);
 //! `--connect` and the TLS flags, when given, replace its endpoints and certificate paths.
@@ -59,6 +59,10 @@ struct Cli {
     /// Stop after this many chunks.
     #[arg(long)]
     max_chunks: Option<u64>,
+    /// Stop when the process with this id is no longer this one's parent (`learner local`
+    /// passes its own, so its actors end with it even when it is killed).
+    #[arg(long)]
+    parent_pid: Option<u32>,
 }
 
 fn main() -> Result<()> {
@@ -93,6 +97,9 @@ fn main() -> Result<()> {
     };
     // SIGINT / SIGTERM: the worker checks the flag between steps.
     let stop = stop::stop_on_signals()?;
+    if let Some(pid) = cli.parent_pid {
+        stop::stop_when_parent_exits(stop.clone(), pid)?;
+    }
     let stats = worker::run(&args, stop.clone()).context("actor")?;
     eprintln!("{}", serde_json::to_string(&stats)?);
     Ok(())

@@ -3,7 +3,7 @@
 //! router (a `broker` that keeps the final policy for robots started later) — spawns N actor
 //! **processes** on the same endpoint, zenoh config file and TLS layout
 //! (`<dir>/actor-<id>.{pem,key}`), supervises them (an actor that exits is restarted with a
-//! new incarnation) and trains with [`crate::cluster::serve()`]. Actors run the `actor` binary next to the learner binary
+//! new incarnation; an actor stops when the learner is gone, even after a SIGKILL) and trains with [`crate::cluster::serve()`]. Actors run the `actor` binary next to the learner binary
 //! (`target/release/actor`); when it is missing and the learner was started by
 //! `cargo run`, it is built first (`$CARGO build --release -p actor`); failing that the
 //! learner runs its own `learner actor` subcommand (same code, `actor::worker`).
@@ -37,13 +37,15 @@ pub struct ActorLink {
 }
 
 impl ActorCommand {
-    /// A command line for actor `id` of `run`.
+    /// A command line for actor `id` of `run`; the actor stops when this process is gone
+    /// (`--parent-pid`).
     pub fn command(&self, link: &ActorLink, run: &str, id: u32, threads: usize) -> Command {
         let mut c = Command::new(&self.program);
         c.args(&self.prefix)
             .args(["--connect", &link.endpoint, "--run", run, "--id"])
             .arg(id.to_string())
-            .args(["--threads", &threads.to_string()]);
+            .args(["--threads", &threads.to_string()])
+            .args(["--parent-pid", &std::process::id().to_string()]);
         if let Some(f) = &link.zenoh_config {
             c.arg("--zenoh-config").arg(f);
         }

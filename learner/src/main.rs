@@ -110,6 +110,9 @@ enum Cmd {
         /// Threads.
         #[arg(long)]
         threads: Option<usize>,
+        /// Stop when this process is no longer the parent.
+        #[arg(long)]
+        parent_pid: Option<u32>,
     },
     /// Interpolate two policy files of one training lineage: (1 − alpha)·A + alpha·B,
     /// normalizers folded into the first layer (`learner::blend`).
@@ -514,6 +517,7 @@ fn main() -> Result<()> {
             id,
             envs,
             threads,
+            parent_pid,
         } => {
             let tls = tls.files();
             let args = actor::worker::WorkerArgs {
@@ -529,7 +533,11 @@ fn main() -> Result<()> {
                 trusted_keys: vec![],
                 max_chunks: None,
             };
-            let stats = actor::worker::run(&args, stop::stop_on_signals()?)?;
+            let stop = stop::stop_on_signals()?;
+            if let Some(pid) = parent_pid {
+                stop::stop_when_parent_exits(stop.clone(), pid)?;
+            }
+            let stats = actor::worker::run(&args, stop)?;
             eprintln!("{}", serde_json::to_string(&stats)?);
         }
         Cmd::Config { print } => {

@@ -1,5 +1,5 @@
 //! The distributed system with real processes on 127.0.0.1: `learner local` (router in the
-//! learner, 2 actor processes), and `broker` + `learner serve --connect` + `actor` processes
+//! learner, 2 actor processes, which exit when it is killed), and `broker` + `learner serve --connect` + `actor` processes
 //! for the fault tests — kill -9 an actor, SIGSTOP one past the lease, kill and resume the
 //! learner, kill and restart the router, and a hostile client. Each test is bounded in time
 //! (timeouts on every wait) and the tests run one at a time.
@@ -278,6 +278,73 @@ fn local_mode_trains_an_asymmetric_critic() {
             "actor {id} refused the policy"
         );
     }
+}
+
+/// The processes whose parent is `pid` (from `/proc/*/stat`: pid, (comm), state, ppid, …).
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = vec![];
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
+            continue;
+        };
+        let Some((head, rest)) = stat.rsplit_once(')') else {
+            continue;
+        };
+        let ppid = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok());
+        if ppid == Some(pid) {
+            out.extend(
+                head.split_whitespace()
+                    .next()
+                    .and_then(|p| p.parse::<u32>().ok()),
+            );
+        }
+    }
+    out
+}
+
+/// Whether process `pid` still runs (exists and is not a zombie).
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| s.rsplit_once(')').map(|(_, r)| r.trim_start().to_string()))
+        .is_some_and(|r| !r.starts_with('Z'))
+}
+
+/// kill -9 `learner local` mid-run: its actor processes notice they lost their parent,
+/// say so in their logs and exit within seconds instead of waiting for a learner forever.
+#[test]
+fn actors_of_a_killed_local_learner_exit() {
+    let _g = serial();
+    let _t = Timer::start();
+    let c = Cluster::new("local-orphans", 8, 1_000_000, 1_000_000);
+    let mut learner = c.local(&[]);
+    c.wait(60, "version ≥ 1 with 2 actors", |s| {
+        version(s) >= 1 && live_incarnation(s, 0).is_some() && live_incarnation(s, 1).is_some()
+    });
+    let actors = children_of(learner.pid());
+    assert_eq!(
+        actors.len(),
+        2,
+        "actor processes of the learner: {actors:?}"
+    );
+    learner.kill9();
+    let killed = Instant::now();
+    while actors.iter().any(|&p| alive(p)) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(15),
+            "actors {actors:?} still run 15 s after the learner was killed"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let gone_s = killed.elapsed().as_secs_f64();
+    for id in 0..2 {
+        let log = c.run_dir.join(format!("actor-{id}.log"));
+        assert!(
+            log_has(&log, "the process that started this one is gone"),
+            "actor {id} did not say why it stopped"
+        );
+    }
+    eprintln!("local-orphans: actors gone {gone_s:.1} s after the learner");
 }
 
 /// A safetensors file's size and its JSON header (8-byte little-endian length, then JSON).
