@@ -82,6 +82,9 @@ fn policy_sha_after_replay(tag: &str) -> String {
     cfg.average_snapshots = 3;
     cfg.eval = Default::default();
     cfg.ppo.value_warmup_iterations = 1;
+    // The golden was recorded with rsl_rl's update; forward_cpu's decoupled one is the same
+    // on lag-0 data only up to rounding (`proximal.rs`).
+    cfg.ppo.proximal_policy = learner::ppo::ProximalPolicy::Behaviour;
     let out = std::env::temp_dir().join(format!("cpgrl-replay-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     cfg.out_dir = Some(out.clone());

@@ -5,7 +5,7 @@
 //! target/release/sweep --seeds 1-5 [--config configs/train/forward_cpu.toml] [--actors 2]
 //!     [--vx 0.5] [--out runs/sweep/<config name>] [-- <more learner local flags>]
 //! ```
-//! Per seed: `learner local --config C --actors A --max-policy-lag 1 --seed S --out
+//! Per seed: `learner local --config C --actors A --max-policy-lag 2 --seed S --out
 //! OUT/seed-S --quiet …`, then `eval OUT/seed-S/policy.safetensors --vx V --out
 //! OUT/seed-S/eval`, both next to this binary. Writes `OUT/sweep.md` (the table, the machine
 //! and the wall time), `OUT/sweep.json` and `OUT/vx_per_seed.png`, rewritten after every seed,
@@ -34,8 +34,8 @@ struct Cli {
     /// Actor processes.
     #[arg(long, default_value_t = 2)]
     actors: u32,
-    /// `--max-policy-lag` of the learner.
-    #[arg(long, default_value_t = 1)]
+    /// `--max-policy-lag` of the learner (the README's command: 2).
+    #[arg(long, default_value_t = 2)]
     max_policy_lag: u64,
     /// Forward command of the evaluation (m/s).
     #[arg(long, default_value_t = 0.5)]
