@@ -96,11 +96,8 @@ fn main() -> Result<()> {
         max_chunks: cli.max_chunks,
     };
     // SIGINT / SIGTERM: the worker checks the flag between steps.
-    let stop = stop::stop_on_signals()?;
-    if let Some(pid) = cli.parent_pid {
-        stop::stop_when_parent_exits(stop.clone(), pid)?;
-    }
-    let stats = worker::run(&args, stop.clone()).context("actor")?;
+    let stop = stop::actor_stop(cli.parent_pid)?;
+    let stats = worker::run(&args, stop).context("actor")?;
     eprintln!("{}", serde_json::to_string(&stats)?);
     Ok(())
 }

@@ -37,6 +37,16 @@ pub fn stop_on_signals() -> Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
+/// The stop flag of an actor process: [`stop_on_signals`], and with `parent_pid` also
+/// [`stop_when_parent_exits`] (`--parent-pid` of `actor` and `learner actor`).
+pub fn actor_stop(parent_pid: Option<u32>) -> Result<Arc<AtomicBool>> {
+    let stop = stop_on_signals()?;
+    if let Some(pid) = parent_pid {
+        stop_when_parent_exits(stop.clone(), pid)?;
+    }
+    Ok(stop)
+}
+
 /// Set `stop` once this process's parent is no longer `parent` (the parent exited, even by
 /// SIGKILL, and the process was re-parented), checked every 250 ms by a thread named
 /// `parent-watch`. A process that has not ended 10 s after that exits with status 1: an

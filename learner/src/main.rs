@@ -533,11 +533,7 @@ fn main() -> Result<()> {
                 trusted_keys: vec![],
                 max_chunks: None,
             };
-            let stop = stop::stop_on_signals()?;
-            if let Some(pid) = parent_pid {
-                stop::stop_when_parent_exits(stop.clone(), pid)?;
-            }
-            let stats = actor::worker::run(&args, stop)?;
+            let stats = actor::worker::run(&args, stop::actor_stop(parent_pid)?)?;
             eprintln!("{}", serde_json::to_string(&stats)?);
         }
         Cmd::Config { print } => {

@@ -280,34 +280,31 @@ fn local_mode_trains_an_asymmetric_critic() {
     }
 }
 
-/// The processes whose parent is `pid` (from `/proc/*/stat`: pid, (comm), state, ppid, …).
+/// `(pid, state, ppid)` from a `/proc/<pid>/stat` file (`pid (comm) state ppid …`; the
+/// comm may contain spaces and parentheses, so the fields after the last `)`).
+fn proc_stat(path: &Path) -> Option<(u32, char, u32)> {
+    let stat = std::fs::read_to_string(path).ok()?;
+    let (head, rest) = stat.rsplit_once(')')?;
+    let mut f = rest.split_whitespace();
+    let state = f.next()?.chars().next()?;
+    let ppid = f.next()?.parse().ok()?;
+    Some((head.split_whitespace().next()?.parse().ok()?, state, ppid))
+}
+
+/// The processes whose parent is `pid`.
 fn children_of(pid: u32) -> Vec<u32> {
-    let mut out = vec![];
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
-            continue;
-        };
-        let Some((head, rest)) = stat.rsplit_once(')') else {
-            continue;
-        };
-        let ppid = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok());
-        if ppid == Some(pid) {
-            out.extend(
-                head.split_whitespace()
-                    .next()
-                    .and_then(|p| p.parse::<u32>().ok()),
-            );
-        }
-    }
-    out
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| proc_stat(&e.path().join("stat")))
+        .filter(|&(_, _, ppid)| ppid == pid)
+        .map(|(child, _, _)| child)
+        .collect()
 }
 
 /// Whether process `pid` still runs (exists and is not a zombie).
 fn alive(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .ok()
-        .and_then(|s| s.rsplit_once(')').map(|(_, r)| r.trim_start().to_string()))
-        .is_some_and(|r| !r.starts_with('Z'))
+    proc_stat(Path::new(&format!("/proc/{pid}/stat"))).is_some_and(|(_, state, _)| state != 'Z')
 }
 
 /// kill -9 `learner local` mid-run: its actor processes notice they lost their parent,
