@@ -3,7 +3,9 @@
 //!
 //! - [`mlp_update_flops`]: the closed-form FLOP count of PPO's forward and backward passes
 //!   through the actor and critic MLPs (matrix products only: 2·k·n per sample and layer
-//!   forward, twice that backward, for the input gradient and the weight gradient).
+//!   forward, twice that backward, for the input gradient and the weight gradient), and
+//!   [`mlp_update_flops_computed`], the same without the first layers' input gradients,
+//!   which no pass forms;
 //! - [`fma_probe`]: a register-only loop of fused multiply-adds on `threads` threads at
 //!   once (the widest of AVX-512F, AVX2+FMA or scalar `mul_add` that the CPU has, with
 //!   enough independent accumulators to cover the FMA latency); its count of operations is
@@ -31,6 +33,22 @@ pub fn mlp_update_flops(
     let per_sample = macs(obs_dim, actions) + macs(critic_obs_dim, 1);
     // 2 FLOPs per multiply-add; backward = input gradient + weight gradient = 2 × forward.
     3.0 * 2.0 * per_sample * samples as f64 * epochs as f64
+}
+
+/// FLOPs of the matrix products one PPO update actually runs: [`mlp_update_flops`]
+/// without the input gradients of the two first layers (the observations need none, so
+/// neither the graph nor the fused pass forms them).
+pub fn mlp_update_flops_computed(
+    obs_dim: usize,
+    critic_obs_dim: usize,
+    hidden: &[usize],
+    actions: usize,
+    samples: usize,
+    epochs: usize,
+) -> f64 {
+    let first = hidden.first().map_or(0, |h| (obs_dim + critic_obs_dim) * h) as f64;
+    mlp_update_flops(obs_dim, critic_obs_dim, hidden, actions, samples, epochs)
+        - 2.0 * first * samples as f64 * epochs as f64
 }
 
 /// Which instructions the probe ran.
@@ -221,6 +239,13 @@ mod tests {
         let got = mlp_update_flops(80, 80, &[512, 256, 128], 12, 98_304, 5);
         assert_eq!(got, want);
         assert!((got / 1.213e12 - 1.0).abs() < 1e-3, "{got}");
+        // Without the two 80 × 512 first-layer input gradients (2 FLOPs per MAC).
+        let computed = mlp_update_flops_computed(80, 80, &[512, 256, 128], 12, 98_304, 5);
+        assert_eq!(
+            computed,
+            want - 2.0 * (2 * 80 * 512) as f64 * 98_304.0 * 5.0
+        );
+        assert!((computed / 1.1325e12 - 1.0).abs() < 1e-3, "{computed}");
     }
 
     #[test]

@@ -15,6 +15,8 @@
 //! - [`runner`]: the in-process run (`learner train`): environments in this process;
 //! - [`checkpoint`]: atomic, bit-exact save and resume of the whole learner;
 //! - [`ops`]: fused candle kernels for the hot path (ELU and its backward);
+//! - [`fused_mlp`]: an MLP's forward and backward pass over a minibatch in reused
+//!   buffers, outside candle's graph (the update's hot path on CPU);
 //! - [`alloc`]: keep freed memory mapped (glibc `mallopt`) so updates do not page-fault;
 //! - [`flops`]: the update's FLOPs in closed form and the box's f32 FMA throughput probe;
 //! - [`cluster`]: the distributed learner (`learner serve`): actors over zenoh, credits,
@@ -33,6 +35,7 @@ pub mod cluster;
 pub mod cluster_config;
 pub mod eval;
 pub mod flops;
+pub mod fused_mlp;
 pub mod local;
 pub mod metrics;
 pub mod model;

@@ -168,6 +168,14 @@ fn dz_db<T: Float>(g: &[T], y: &[T], n: usize, elu: bool) -> Vec<T> {
     let rows = g.len() / n;
     let mut out = vec![T::ZERO; (rows + 1) * n];
     let (dz, db) = out.split_at_mut(rows * n);
+    db.copy_from_slice(&dz_db_into(g, y, n, elu, dz));
+    out
+}
+
+/// `dz` (ELU backward of `g` at the outputs `y`, or `g` itself) written into `dz`, and
+/// `Σ_rows dz` returned: per fixed row block in parallel, the blocks summed in order, so
+/// the result does not depend on the thread count.
+fn dz_db_into<T: Float>(g: &[T], y: &[T], n: usize, elu: bool, dz: &mut [T]) -> Vec<T> {
     let step = rows_per_task(n) * n;
     let partials: Vec<Vec<T>> = dz
         .par_chunks_mut(step)
@@ -178,12 +186,26 @@ fn dz_db<T: Float>(g: &[T], y: &[T], n: usize, elu: bool) -> Vec<T> {
             acc
         })
         .collect();
+    let mut db = vec![T::ZERO; n];
     for p in partials {
         for (d, v) in db.iter_mut().zip(p) {
             *d = *d + v;
         }
     }
-    out
+    db
+}
+
+/// `z[r, j] = act(z[r, j] + b[j])` in place for `z [rows, b.len()]` (ELU when `elu`):
+/// the forward pass's element-wise step, for [`crate::fused_mlp`].
+pub(crate) fn bias_act_f32(z: &mut [f32], b: &[f32], elu: bool) {
+    bias_act_in_place(z, b, elu)
+}
+
+/// The backward pass's element-wise step for [`crate::fused_mlp`]: `dz` of the layer
+/// with outputs `y [rows, n]` and output gradient `g`, written into `dz` (same length),
+/// and the bias gradient `Σ_rows dz` returned (the fused op's own pass and order).
+pub(crate) fn dz_db_f32(g: &[f32], y: &[f32], n: usize, elu: bool, dz: &mut [f32]) -> Vec<f32> {
+    dz_db_into(g, y, n, elu, dz)
 }
 
 /// The row loop of [`dz_db`] over one block: `o = dz`, `acc += Σ_rows dz` (compiled twice,

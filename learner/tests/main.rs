@@ -10,6 +10,7 @@ mod common;
 mod config_table;
 mod curriculum;
 mod eval;
+mod fused_mlp;
 mod gae;
 mod grad_cosine;
 mod metrics_log;

@@ -4,8 +4,12 @@
 //! Prints ONE JSON line: per-rep times, the median, the ratio against PyTorch's 7.9 s on
 //! 2 threads, and the phase breakdown of the median rep. In the same process it first
 //! times the baselines — the element-wise loops without AVX2 (`ops::set_simd(false)`),
-//! then with it, both on glibc's default malloc — and then with freed memory kept
-//! (`learner::alloc`, what the learner binaries run), and reports the ratios.
+//! then with it, both on glibc's default malloc (the networks in candle's graph, one
+//! fused node per layer) — then with freed memory kept (`learner::alloc`, what the
+//! learner binaries run) still in the graph (`graph_path_s`), and last the update as the
+//! learner runs it outside the graph (`learner::fused_mlp`): one network after the other
+//! on all threads (`sequential_pass_s`), and last the default `network_pass`, both
+//! networks side by side; and reports the ratios.
 //! `--plain` uses candle's own ELU instead of the fused kernel.
 //!
 //! Also in the same run: the f32 FMA throughput of this box on the update's threads
@@ -17,7 +21,7 @@ use anyhow::Result;
 use candle_core::Device;
 use clap::Parser;
 use deploy::obs::ObsSpace;
-use learner::ppo::{Ppo, PpoConfig, UpdateStats};
+use learner::ppo::{NetworkPass, Ppo, PpoConfig, UpdateStats};
 use learner::storage::{RolloutStorage, Transition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -203,24 +207,34 @@ fn main() -> Result<()> {
         let med = runs[order[order.len() / 2]].clone();
         Ok((runs, med))
     };
+    ppo.cfg.network_pass = NetworkPass::Graph;
     learner::ops::set_simd(false);
     let (_, base) = time_variant(&mut ppo)?;
     learner::ops::set_simd(true);
     let simd = learner::ops::simd_in_use();
     let (_, simd_only) = time_variant(&mut ppo)?;
     let kept = learner::alloc::keep_freed_memory();
+    let (_, graph) = time_variant(&mut ppo)?;
+    ppo.cfg.network_pass = NetworkPass::Sequential;
+    let (_, sequential) = time_variant(&mut ppo)?;
+    ppo.cfg.network_pass = NetworkPass::default();
+    let fused_pass = ppo.fused_pass_usable();
     let (runs, med) = time_variant(&mut ppo)?;
     let t = med.timing;
     let n_mb = (args.epochs * args.minibatches) as f64;
     let threads = candle_core::utils::get_num_threads();
-    let update_flops = learner::flops::mlp_update_flops(
-        obs_dim,
-        obs_dim,
-        &[512, 256, 128],
-        12,
-        args.samples,
-        args.epochs,
-    );
+    let flops = |count: fn(usize, usize, &[usize], usize, usize, usize) -> f64| {
+        count(
+            obs_dim,
+            obs_dim,
+            &[512, 256, 128],
+            12,
+            args.samples,
+            args.epochs,
+        )
+    };
+    let update_flops = flops(learner::flops::mlp_update_flops);
+    let update_flops_computed = flops(learner::flops::mlp_update_flops_computed);
     let probe = fma_peak(threads);
     let line = serde_json::json!({
         "bench": "ppo_update",
@@ -244,6 +258,11 @@ fn main() -> Result<()> {
         "freed_memory_kept": kept,
         "ratio_vs_baseline": t.total_s / base.timing.total_s,
         "ratio_simd_only_vs_baseline": simd_only.timing.total_s / base.timing.total_s,
+        "graph_path_s": graph.timing.total_s,
+        "sequential_pass_s": sequential.timing.total_s,
+        "network_pass": format!("{:?}", NetworkPass::default()),
+        "fused_pass": fused_pass,
+        "ratio_vs_graph_path": t.total_s / graph.timing.total_s,
         "update_flops": update_flops,
         "update_gflops": update_flops / t.total_s / 1e9,
         "fma_probe": {
@@ -253,6 +272,8 @@ fn main() -> Result<()> {
             "exact": probe.exact,
         },
         "fraction_of_fma_peak": update_flops / t.total_s / 1e9 / probe.gflops(),
+        "update_flops_computed": update_flops_computed,
+        "fraction_of_fma_peak_computed": update_flops_computed / t.total_s / 1e9 / probe.gflops(),
         "median_breakdown_s": {
             "gather": t.gather_s,
             "forward": t.forward_s,

@@ -72,6 +72,12 @@ pub struct PpoConfig {
     pub normalizer_eps: f64,
     /// Clip after normalization (100, the policy file's `obs_clip`).
     pub obs_clip: f32,
+    /// How the update runs the two networks on the CPU in f32 (every choice gives the
+    /// same numbers, bit for bit): `side_by_side` (actor and critic at the same time,
+    /// each on half of the threads), `sequential` (one after the other on all threads),
+    /// or `graph` (candle's graph, one fused node per layer); other devices and dtypes
+    /// always use the graph.
+    pub network_pass: NetworkPass,
     /// Seed of the network initialisation, sampling and shuffling.
     pub seed: u64,
 }
@@ -104,6 +110,7 @@ impl Default for PpoConfig {
             obs_normalization: false,
             normalizer_eps: 1e-2,
             obs_clip: 100.0,
+            network_pass: NetworkPass::default(),
             seed: 0,
         }
     }
@@ -119,4 +126,18 @@ pub enum ProximalPolicy {
     /// The policy at the start of the update, with importance weights
     /// `π_prox / π_behav` on the advantages (decoupled PPO).
     Current,
+}
+
+/// How the update runs the actor and the critic (`PpoConfig::network_pass`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NetworkPass {
+    /// Both networks at once outside candle's graph (`crate::fused_mlp`), each on half
+    /// of the threads.
+    #[default]
+    SideBySide,
+    /// Outside candle's graph, one network after the other, each on all threads.
+    Sequential,
+    /// candle's graph, one fused node per layer.
+    Graph,
 }

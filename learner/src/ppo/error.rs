@@ -12,6 +12,9 @@ pub enum PpoError {
     /// Storage misuse.
     #[error("storage: {0}")]
     Storage(#[from] StorageError),
+    /// The fused MLP pass got inconsistent shapes.
+    #[error(transparent)]
+    FusedMlp(#[from] crate::fused_mlp::FusedMlpError),
     /// An input has the wrong length.
     #[error("input `{what}` has length {got}, expected a multiple of {dim}")]
     Shape {

@@ -47,6 +47,7 @@ pub struct Ppo {
     pub policy_version: u64,
     pub(super) device: Device,
     pub(super) mb: Minibatch,
+    pub(super) fused: super::fused::FusedBuffers,
 }
 
 impl Ppo {
@@ -110,6 +111,7 @@ impl Ppo {
             policy_version: 0,
             device: device.clone(),
             mb: Minibatch::default(),
+            fused: Default::default(),
         })
     }
 

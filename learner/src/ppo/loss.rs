@@ -38,9 +38,22 @@ pub struct Loss {
 
 /// The PPO loss of one minibatch (module doc), as one candle graph.
 pub fn ppo_loss(model: &ActorCritic, b: &LossInputs, cfg: &PpoConfig) -> candle_core::Result<Loss> {
-    let eps = cfg.clip_param;
     let mu = model.action_mean(&b.obs)?;
     let value = model.evaluate(&b.obs)?;
+    ppo_loss_at(model, mu, value, b, cfg)
+}
+
+/// [`ppo_loss`] from the networks' outputs: the action mean `mu [M, A]` (action units)
+/// and the value `[M]` of `b.obs`, computed by the caller (the fused MLP pass of the
+/// update feeds them in as leaves of this graph; `b.obs` is not read).
+pub fn ppo_loss_at(
+    model: &ActorCritic,
+    mu: Tensor,
+    value: Tensor,
+    b: &LossInputs,
+    cfg: &PpoConfig,
+) -> candle_core::Result<Loss> {
+    let eps = cfg.clip_param;
     let log_prob = model.log_prob(&mu, &b.actions)?;
     let entropy = model.entropy()?;
 

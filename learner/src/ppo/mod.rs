@@ -28,13 +28,16 @@
 //! 1…j−1, so at a large rate successive steps that partly undo each other read
 //! negative; it is the batch's signal-to-noise only at small rates.
 //!
-//! Actor and critic share one graph: one loss, one backward pass. Optional running
+//! Actor and critic share one loss and one backward pass; on the CPU in f32 the two
+//! networks' passes run side by side outside candle's graph (`fused`, with
+//! [`crate::fused_mlp`]), with the same products and results. Optional running
 //! observation normalization ([`crate::normalizer`]) is frozen during the update and
 //! updated from the batch afterwards. Everything random comes from one seeded ChaCha
 //! RNG, so the same seed gives bit-identical results.
 
 mod config;
 mod error;
+mod fused;
 mod grad_cosine;
 mod kl;
 mod learner;
@@ -43,11 +46,11 @@ mod proximal;
 mod stats;
 mod update;
 
-pub use config::{PpoConfig, ProximalPolicy, Schedule};
+pub use config::{NetworkPass, PpoConfig, ProximalPolicy, Schedule};
 pub use error::PpoError;
 pub use grad_cosine::mean_pairwise_cosine;
 pub use kl::{adapt_learning_rate, kl_mean};
 pub use learner::{ActOutput, Ppo};
-pub use loss::{ppo_loss, Loss, LossInputs};
+pub use loss::{ppo_loss, ppo_loss_at, Loss, LossInputs};
 pub use proximal::PROXIMAL_WEIGHT_MAX;
 pub use stats::{UpdateStats, UpdateTiming};

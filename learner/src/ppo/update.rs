@@ -53,6 +53,7 @@ impl Ppo {
             .map(|(_, v)| v)
             .collect();
         let mut first_epoch_grads: Vec<Vec<f32>> = Vec::new();
+        let fused = self.fused_pass_usable();
         let proximal = match self.cfg.proximal_policy {
             ProximalPolicy::Current if !warmup => Some(self.proximal(storage)?),
             _ => None,
@@ -71,7 +72,12 @@ impl Ppo {
                 self.mb = mb;
                 let inputs = self.minibatch_inputs()?;
                 let t1 = Instant::now();
-                let mut loss = ppo_loss(&self.model, &inputs, &self.cfg)?;
+                let (mut loss, pass) = if fused {
+                    let (loss, pass) = self.fused_loss(&inputs)?;
+                    (loss, Some(pass))
+                } else {
+                    (ppo_loss(&self.model, &inputs, &self.cfg)?, None)
+                };
                 if warmup {
                     // Critic only: the actor and the std get no gradient.
                     loss.total = (&loss.value * self.cfg.value_loss_coef)?;
@@ -88,7 +94,10 @@ impl Ppo {
                     stats.kls.push(kl);
                 }
                 let t3 = Instant::now();
-                let grads = loss.total.backward()?;
+                let grads = match pass {
+                    Some(pass) => self.fused_backward(&loss.total, pass)?,
+                    None => loss.total.backward()?,
+                };
                 if epoch == 0 && !warmup {
                     first_epoch_grads.push(flat_grads(&grads, &policy_vars)?);
                 }
