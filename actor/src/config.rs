@@ -177,6 +177,15 @@ pub struct CpgConfig {
     pub g_p: Range,
     /// Minimum h − g_c (m), enforced by resampling g_c.
     pub min_h_minus_g_c: f64,
+    /// Probability that an episode runs at the nominal foot mapping `nominal_h_g_c`
+    /// instead of h and g_c drawn from their ranges (0, the default, draws nothing extra:
+    /// the episode sequence is the one without this key). The policy does not observe h
+    /// and g_c, so with uniform draws it learns their average; a share of episodes at
+    /// the robot's default setting asks for accuracy there.
+    pub nominal_prob: f64,
+    /// The nominal (h, g_c) (m), inside the h and g_c ranges: the robot process's
+    /// defaults, h 0.30 and g_c 0.07.
+    pub nominal_h_g_c: [f64; 2],
     /// Initial amplitude range.
     pub init_r: Range,
     /// Initial phases.
@@ -236,6 +245,8 @@ impl Default for CpgConfig {
             g_c: [0.07, 0.12],
             g_p: [0.0, 0.02],
             min_h_minus_g_c: 0.07,
+            nominal_prob: 0.0,
+            nominal_h_g_c: [0.30, 0.07],
             init_r: [1.0, 2.0],
             init_phase: InitPhase::Trot,
             init_phi: [-std::f64::consts::PI / 12.0, std::f64::consts::PI / 12.0],
@@ -302,6 +313,11 @@ pub struct EnvConfig {
     pub obs_extra: Vec<ObsTerm>,
     /// Episode length (s).
     pub episode_s: f64,
+    /// Time constant (s) of a first-order low-pass of the velocities the tracking terms
+    /// score (vx, vy, ωz; started at 0 each episode). 0, the default and the paper: the
+    /// instantaneous velocity, whose within-stride sway the exp kernel weighs as much
+    /// as an offset of the mean.
+    pub track_filter_s: f64,
     /// Commands.
     pub command: CommandConfig,
     /// Oscillators and foot mapping.
@@ -333,6 +349,7 @@ impl Default for EnvConfig {
             critic_obs: None,
             obs_extra: Vec::new(),
             episode_s: 20.0,
+            track_filter_s: 0.0,
             command: CommandConfig::FORWARD,
             cpg: CpgConfig::default(),
             gains: PdGains::PAPER,
@@ -566,6 +583,27 @@ impl EnvConfig {
             self.cpg.h[0] - self.cpg.g_c[0] >= self.cpg.min_h_minus_g_c - 1e-12,
             "the smallest h minus the smallest g_c is below the guard; no sample could satisfy it",
         )?;
+        check(
+            "track_filter_s",
+            self.track_filter_s.is_finite() && (0.0..=10.0).contains(&self.track_filter_s),
+            "must be in [0, 10] s",
+        )?;
+        check(
+            "cpg.nominal_prob",
+            (0.0..=1.0).contains(&self.cpg.nominal_prob),
+            "must be in [0, 1]",
+        )?;
+        if self.cpg.nominal_prob > 0.0 {
+            let [h, g_c] = self.cpg.nominal_h_g_c;
+            let inside = |v: f64, r: Range| v.is_finite() && r[0] <= v && v <= r[1];
+            check(
+                "cpg.nominal_h_g_c",
+                inside(h, self.cpg.h)
+                    && inside(g_c, self.cpg.g_c)
+                    && h - g_c >= self.cpg.min_h_minus_g_c - 1e-12,
+                "must lie inside the h and g_c ranges with h − g_c ≥ min_h_minus_g_c",
+            )?;
+        }
         check(
             "gains",
             self.gains.kp >= 0.0 && self.gains.kd >= 0.0 && self.gains.torque_limit > 0.0,

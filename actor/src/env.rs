@@ -93,9 +93,20 @@ pub struct EnvState {
     pub psi_drift: f64,
     /// The outer integral loop on the command (`command.feedback`; None without it).
     pub feedback: Option<CommandFeedback>,
+    /// The velocities the tracking terms score (`track_filter_s`): `[vx, vy, ωz]`,
+    /// low-passed, or the last instantaneous ones when the filter is off.
+    pub tracked_vel: [f64; 3],
 }
 
 impl EnvState {
+    /// The base velocities the reward scores: vx, vy and ωz from [`Self::tracked_vel`]
+    /// (the tracking filter), vz and the roll and pitch rates as they are.
+    pub fn reward_velocities(&self) -> ([f64; 3], [f64; 3]) {
+        let (v, w) = (self.state.base_lin_vel, self.state.base_ang_vel);
+        let [tx, ty, tw] = self.tracked_vel;
+        ([tx, ty, v[2]], [w[0], w[1], tw])
+    }
+
     /// The command the policy sees: the drawn command plus the feedback loop's trim
     /// (the drawn command itself without `command.feedback`).
     pub fn policy_command(&self) -> [f64; 3] {
@@ -178,10 +189,22 @@ pub struct EnvBatch {
     max_steps: u64,
     resample_steps: u64,
     push_steps: u64,
+    /// Weight of a new sample in the tracking filter, `1 − e^(−Δt/τ)` (1: no filter).
+    track_alpha: f64,
     /// The policy version acting (the command curriculum's clock).
     policy_version: u64,
     /// Non-finite states seen (each terminates its episode).
     pub nonfinite_states: u64,
+}
+
+/// One step of the tracking filter: `y + α·(x − y)` per component, exactly `x` when
+/// `α = 1` (no filter).
+pub fn track_filter(y: [f64; 3], x: [f64; 3], alpha: f64) -> [f64; 3] {
+    if alpha >= 1.0 {
+        x
+    } else {
+        std::array::from_fn(|k| y[k] + alpha * (x[k] - y[k]))
+    }
 }
 
 fn uniform(rng: &mut ChaCha8Rng, r: Range) -> f64 {
@@ -256,6 +279,7 @@ impl EnvBatch {
                 ),
                 command: [0.0; 3],
                 feedback: cfg.command.feedback.map(CommandFeedback::new),
+                tracked_vel: [0.0; 3],
                 step: 0,
                 params: EpisodeParams {
                     foot: ctrl_cfg.foot,
@@ -286,6 +310,11 @@ impl EnvBatch {
         } else {
             0
         };
+        let track_alpha = if cfg.track_filter_s > 0.0 {
+            1.0 - (-pdt / cfg.track_filter_s).exp()
+        } else {
+            1.0
+        };
         let mut b = Self {
             sim,
             envs,
@@ -296,6 +325,7 @@ impl EnvBatch {
             max_steps,
             resample_steps,
             push_steps,
+            track_alpha,
             policy_version: 0,
             nonfinite_states: 0,
         };
@@ -369,12 +399,19 @@ impl EnvBatch {
     pub fn reset_env(&mut self, i: usize) {
         let cfg = self.cfg.clone();
         let e = &mut self.envs[i];
-        // Foot mapping: h, g_c, g_p per episode, with the guard h − g_c ≥ min.
-        let h = uniform(&mut e.rng, cfg.cpg.h);
-        let mut g_c = uniform(&mut e.rng, cfg.cpg.g_c);
-        if h - g_c < cfg.cpg.min_h_minus_g_c {
-            g_c = (h - cfg.cpg.min_h_minus_g_c).max(cfg.cpg.g_c[0]).min(g_c);
-        }
+        // Foot mapping: h, g_c, g_p per episode, with the guard h − g_c ≥ min; a share
+        // `nominal_prob` of episodes at the nominal h, g_c (no draw when it is 0).
+        let nominal = cfg.cpg.nominal_prob > 0.0 && e.rng.random_bool(cfg.cpg.nominal_prob);
+        let (h, g_c) = if nominal {
+            (cfg.cpg.nominal_h_g_c[0], cfg.cpg.nominal_h_g_c[1])
+        } else {
+            let h = uniform(&mut e.rng, cfg.cpg.h);
+            let mut g_c = uniform(&mut e.rng, cfg.cpg.g_c);
+            if h - g_c < cfg.cpg.min_h_minus_g_c {
+                g_c = (h - cfg.cpg.min_h_minus_g_c).max(cfg.cpg.g_c[0]).min(g_c);
+            }
+            (h, g_c)
+        };
         let g_p = uniform(&mut e.rng, cfg.cpg.g_p);
         let foot = FootParams {
             d_step: cfg.cpg.d_step,
@@ -448,6 +485,7 @@ impl EnvBatch {
         e.prev_action = [0.0; NUM_ACTIONS];
         e.air_time = [0.0; NUM_LEGS];
         e.last_torque = [0.0; NUM_JOINTS];
+        e.tracked_vel = [0.0; 3];
         e.push_countdown = self.push_steps;
         let mut s = self.sim.robot_state(i);
         // Contacts are only known after the next physics step; the robot spawns in the air.
@@ -562,10 +600,13 @@ impl EnvBatch {
                 .chain(&s.calf_contact)
                 .filter(|c| **c)
                 .count();
+            let (v, w) = (e.state.base_lin_vel, e.state.base_ang_vel);
+            e.tracked_vel = track_filter(e.tracked_vel, [v[0], v[1], w[2]], self.track_alpha);
+            let (lin_vel, ang_vel) = e.reward_velocities();
             let inp = RewardInput {
                 command: e.command,
-                lin_vel: e.state.base_lin_vel,
-                ang_vel: e.state.base_ang_vel,
+                lin_vel,
+                ang_vel,
                 projected_gravity: e.state.projected_gravity(),
                 base_height: s.base_pos[2],
                 torque: &e.last_torque,

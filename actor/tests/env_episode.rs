@@ -635,6 +635,82 @@ fn obs_extra_cpg_h_gc_is_each_robots_setpoint() {
     assert!((obs[plain + 1] as f64 - (0.12 - 0.095) * 20.0).abs() < 1e-5);
 }
 
+/// `track_filter_s`: the tracking terms score a first-order low-pass of (vx, vy, ωz):
+/// its step response after n policy steps is 1 − (1 − α)ⁿ with α = 1 − e^(−Δt/τ); off,
+/// it passes the velocity through exactly; bad time constants are refused.
+#[test]
+fn track_filter_is_a_first_order_low_pass() {
+    use actor::env::track_filter;
+    let x = [0.5, -0.2, 0.3];
+    assert_eq!(track_filter([0.1, 0.2, 0.3], x, 1.0), x);
+    let (dt, tau) = (0.01f64, 0.5f64);
+    let alpha = 1.0 - (-dt / tau).exp();
+    let mut y = [0.0; 3];
+    for n in 1..=100 {
+        y = track_filter(y, x, alpha);
+        let want = 1.0 - (1.0 - alpha).powi(n);
+        for k in 0..3 {
+            assert!((y[k] - x[k] * want).abs() < 1e-12, "step {n}: {y:?}");
+        }
+    }
+    // After τ (50 steps of 10 ms) the response is 1 − 1/e of the step.
+    let mut y = [0.0; 3];
+    for _ in 0..50 {
+        y = track_filter(y, [1.0; 3], alpha);
+    }
+    assert!((y[0] - (1.0 - (-1.0f64).exp())).abs() < 1e-12);
+    for toml in [
+        "track_filter_s = -0.1\n",
+        "track_filter_s = nan\n",
+        "track_filter_s = 11.0\n",
+    ] {
+        let e = EnvConfig::from_toml_str(toml).unwrap_err().to_string();
+        assert!(e.contains("track_filter_s"), "{toml}: {e}");
+    }
+    assert!(EnvConfig::from_toml_str("track_filter_s = 0.5\n").is_ok());
+}
+
+/// `cpg.nominal_prob`: that share of episodes runs at the nominal (h, g_c), the rest
+/// draw both from their ranges; nominal settings outside the ranges are refused.
+#[test]
+fn nominal_prob_puts_a_share_of_episodes_at_the_nominal_setting() {
+    let cfg = EnvConfig::from_toml_str("[cpg]\nnominal_prob = 0.5\n").unwrap();
+    assert_eq!(cfg.cpg.nominal_h_g_c, [0.30, 0.07]);
+    let n = 16;
+    let mut b = EnvBatch::new(Arc::new(cfg.clone()), model(), n, 0, 3);
+    let (mut nominal, mut drawn) = (0, Vec::new());
+    for round in 0..8 {
+        for i in 0..n {
+            if round > 0 {
+                b.reset_env(i);
+            }
+            let f = b.envs[i].ctrl.config.foot;
+            if f.h == 0.30 && f.g_c == 0.07 {
+                nominal += 1;
+            } else {
+                assert!(f.h >= cfg.cpg.h[0] && f.h <= cfg.cpg.h[1], "h {}", f.h);
+                assert!(
+                    f.g_c >= cfg.cpg.g_c[0] && f.g_c <= cfg.cpg.g_c[1],
+                    "g_c {}",
+                    f.g_c
+                );
+                drawn.push(f.h);
+            }
+        }
+    }
+    // 128 episodes at p = 0.5: 64 ± 5.7 nominal; [40, 88] is beyond 4 standard deviations.
+    assert!((40..=88).contains(&nominal), "{nominal} of 128 nominal");
+    assert!(drawn.iter().any(|h| (h - drawn[0]).abs() > 1e-3));
+    for toml in [
+        "[cpg]\nnominal_prob = 1.5\n",
+        "[cpg]\nnominal_prob = 0.5\nnominal_h_g_c = [0.35, 0.07]\n",
+        "[cpg]\nnominal_prob = 0.5\nnominal_h_g_c = [0.30, 0.05]\n",
+    ] {
+        let e = EnvConfig::from_toml_str(toml).unwrap_err().to_string();
+        assert!(e.contains("cpg.nominal"), "{toml}: {e}");
+    }
+}
+
 /// `command.feedback`: the policy's observation carries command + trim, the trim is the
 /// clamped integral of k·(command − measured)·dt over the robot's own states, and the
 /// physics and the reward (scored against the drawn command) are untouched — with the

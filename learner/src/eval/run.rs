@@ -218,13 +218,10 @@ pub fn evaluate(
             let mut terms: [f64; MAX_TERMS] =
                 std::array::from_fn(|k| buf.terms[i * MAX_TERMS + k] as f64);
             let r = match spec.reward_command {
-                Some(c) => cfg.reward.retrack(
-                    c,
-                    e.state.base_lin_vel,
-                    e.state.base_ang_vel,
-                    pdt,
-                    &mut terms,
-                ),
+                Some(c) => {
+                    let (v, w) = e.reward_velocities();
+                    cfg.reward.retrack(c, v, w, pdt, &mut terms)
+                }
                 None => buf.reward[i] as f64,
             };
             a.reward += r;

@@ -152,6 +152,10 @@ pub fn env_config_for(
     cfg.episode_s = spec.duration_s + 10.0;
     cfg.eval_load_kg = spec.load_kg;
     cfg.randomization.enabled = spec.randomize;
+    if spec.h.is_some() || spec.g_c.is_some() {
+        // The setting asked for, in every episode.
+        cfg.cpg.nominal_prob = 0.0;
+    }
     if let Some(h) = spec.h {
         cfg.cpg.h = [h; 2];
     }
