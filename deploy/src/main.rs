@@ -337,12 +337,18 @@ fn install_sigint() {
     }
 }
 
-/// Wait for the first verified policy from zenoh.
+/// How often [`first_policy`] asks the store again while nothing has answered.
+const POLICY_REQUERY: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Wait for the first verified policy from zenoh. Until a policy (accepted or refused)
+/// arrives, the store is asked again every [`POLICY_REQUERY`]
+/// ([`RobotLink::recv_event_asking`]).
 fn first_policy(link: &RobotLink, wait: Option<f64>, log: Option<&RunLog>) -> Result<PolicyFile> {
     let deadline = wait.map(|s| std::time::Instant::now() + std::time::Duration::from_secs_f64(s));
     tracing::info!("waiting for a verified policy over zenoh");
     loop {
-        let ev = match link.recv_event(std::time::Duration::from_millis(100)) {
+        let ev = match link.recv_event_asking(std::time::Duration::from_millis(100), POLICY_REQUERY)
+        {
             Ok(ev) => ev,
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
                 anyhow::ensure!(

@@ -31,10 +31,10 @@ use broker::msg::DecodeError;
 use broker::session::{self, SessionError};
 use broker::{Codec, KeyError, Limits, Policy, RejectCounters, RobotCommand, RunKeys};
 use serde::Serialize;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use thiserror::Error;
 use tracing::{debug, info, warn};
 use zenoh::Wait;
@@ -236,6 +236,10 @@ pub struct RobotLink {
     on_policy: Handler,
     _subs: Vec<zenoh::pubsub::Subscriber<()>>,
     events: std::sync::Mutex<mpsc::Receiver<PolicyEvent>>,
+    /// When the store was last asked ([`fetch_existing`](Self::fetch_existing)).
+    last_ask: std::sync::Mutex<Instant>,
+    /// Whether [`recv_event_asking`](Self::recv_event_asking) has had an event.
+    answered: AtomicBool,
     /// Policy outcomes.
     pub policy_counters: Arc<PolicyCounters>,
     /// Policy codec rejects.
@@ -362,6 +366,8 @@ impl RobotLink {
                 on_policy,
                 _subs: subs,
                 events: std::sync::Mutex::new(events),
+                last_ask: std::sync::Mutex::new(Instant::now()),
+                answered: AtomicBool::new(false),
                 policy_counters,
                 policy_rejects,
                 command_rejects,
@@ -423,7 +429,34 @@ impl RobotLink {
             Err(e) => warn!(%key, error = %e, "policy query failed"),
         }
         debug!(%key, replies = n, errors = ?errors, "policy query done");
+        *self.last_ask.lock().unwrap_or_else(|e| e.into_inner()) = Instant::now();
         (n, errors)
+    }
+
+    /// [`recv_event`](Self::recv_event) for a robot waiting for its first policy: until an
+    /// event (accepted or refused) has come out of here, the store is asked again whenever
+    /// `every` has passed since the last ask. A final policy that is only in the router's
+    /// store (nobody publishes it again) then still arrives when the store was restarting
+    /// or not yet serving at the first ask.
+    pub fn recv_event_asking(
+        &self,
+        timeout: Duration,
+        every: Duration,
+    ) -> Result<PolicyEvent, mpsc::RecvTimeoutError> {
+        let due = || {
+            self.last_ask
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .elapsed()
+                >= every
+        };
+        if !self.answered.load(Ordering::Relaxed) && due() {
+            let n = self.fetch_existing(every);
+            debug!(replies = n, "asked the store again");
+        }
+        let ev = self.recv_event(timeout)?;
+        self.answered.store(true, Ordering::Relaxed);
+        Ok(ev)
     }
 
     /// The next policy event (arrival order), waiting up to `timeout`.

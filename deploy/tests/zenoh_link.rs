@@ -7,7 +7,9 @@
 //! - a live session: policies put on `policy/final` arrive as accepted / refused events,
 //!   a `policy/latest` queryable is found at start, `RobotCommand`s on the command key come
 //!   out of the 1 kHz command source as velocity / h / g_c (or stop), and a full command
-//!   queue drops and counts instead of blocking.
+//!   queue drops and counts instead of blocking;
+//! - a robot waiting for its first policy asks the store again until something answers: a
+//!   `policy/final` queryable declared after the first ask still hands over the policy.
 
 use broker::session;
 use broker::signing::{PolicySigner, UNSIGNED};
@@ -323,4 +325,70 @@ fn live_policy_and_command_keys() {
     link.close();
     let _ = publisher.close().wait();
     let _ = router.close().wait();
+}
+
+#[test]
+fn a_waiting_robot_asks_the_store_again_until_it_answers() {
+    let port = crate::common::net::free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let router = zenoh::open(session::router_config(&[&ep]).unwrap())
+        .wait()
+        .unwrap();
+    let keys = RunKeys::new(RUN).unwrap();
+    let cfg = LinkConfig {
+        connect: vec![ep.clone()],
+        zenoh_config: None,
+        tls: None,
+        run_id: RUN.into(),
+        robot_id: "a1".into(),
+        select: PolicySelect::Final,
+        trusted: vec![trusted().public_key()],
+        lease_ms: 3000,
+        command_queue: 4,
+    };
+    let (link, _cmds) = RobotLink::open(&cfg).unwrap();
+    // Nothing serves the final policy yet: the first ask gets nothing, and nothing is
+    // published, so the subscription alone never delivers it.
+    assert_eq!(link.fetch_existing(Duration::from_millis(500)), 0);
+    // The store comes up: a queryable that only answers, counting the asks.
+    let asks = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let good = encode(RUN, 4, &learner_policy(&trusted(), policy_file(4, 0.1)));
+    let _q = router
+        .declare_queryable(keys.policy_final())
+        .callback({
+            let (k, b, asks) = (keys.policy_final(), good.clone(), asks.clone());
+            move |q| {
+                asks.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let _ = q.reply(k.clone(), b.clone()).wait();
+            }
+        })
+        .wait()
+        .unwrap();
+    assert!(
+        link.recv_event(Duration::from_millis(1500)).is_err(),
+        "a policy arrived without being asked for"
+    );
+    let every = Duration::from_millis(300);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let ev = loop {
+        if let Ok(ev) = link.recv_event_asking(Duration::from_millis(100), every) {
+            break ev;
+        }
+        assert!(Instant::now() < deadline, "the store was never asked again");
+    };
+    assert!(
+        matches!(ev, PolicyEvent::Accepted(ref p) if p.header_version == 4),
+        "{ev:?}"
+    );
+    // Once something answered, waiting asks no more.
+    let n = asks.load(std::sync::atomic::Ordering::SeqCst);
+    assert!(n >= 1);
+    let t = Instant::now();
+    while t.elapsed() < every * 4 {
+        assert!(link
+            .recv_event_asking(Duration::from_millis(100), every)
+            .is_err());
+    }
+    assert_eq!(asks.load(std::sync::atomic::Ordering::SeqCst), n);
+    link.close();
 }

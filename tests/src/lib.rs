@@ -284,6 +284,34 @@ impl Proc {
         }
     }
 
+    /// Wait until the log contains `needle` (bounded); fails early if the process exits.
+    pub fn wait_log(&mut self, needle: &str, secs: u64) -> Result<()> {
+        let t = Instant::now();
+        loop {
+            if std::fs::read_to_string(&self.log)
+                .unwrap_or_default()
+                .contains(needle)
+            {
+                return Ok(());
+            }
+            if let Some(s) = self.child.try_wait()? {
+                bail!(
+                    "{} exited ({s}) before logging {needle:?}\n{}",
+                    self.name,
+                    self.tail()
+                );
+            }
+            if t.elapsed() > Duration::from_secs(secs) {
+                bail!(
+                    "{} did not log {needle:?} within {secs} s\n{}",
+                    self.name,
+                    self.tail()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
     /// Last lines of the log.
     pub fn tail(&self) -> String {
         let s = std::fs::read_to_string(&self.log).unwrap_or_default();

@@ -139,7 +139,7 @@ struct Secure {
 
 impl Secure {
     fn router(&self, name: &str) -> Proc {
-        let p = Proc::spawn(
+        let mut p = Proc::spawn(
             &self.dir,
             name,
             &self.bins.broker,
@@ -153,7 +153,8 @@ impl Secure {
             ]),
         )
         .expect("router");
-        std::thread::sleep(Duration::from_millis(500));
+        // Its store answers queries from the moment it logs this line.
+        p.wait_log("broker router up", 30).expect("router up");
         p
     }
 
@@ -439,10 +440,29 @@ fn late_robot_over_mtls_gets_the_stored_final_policy() {
         unknown.tail()
     );
 
-    // Router restart: the store is read back from disk.
+    // Router restart: the store is read back from disk. A robot that started while the
+    // router was down connects when it is back and gets the final policy from the store.
     router.signal("TERM").unwrap();
     router.wait_exit(20).unwrap();
+    let mut early = s.deploy(
+        "deploy-before-router",
+        Some("deploy-a1"),
+        run,
+        &["--dry-run", "--seconds", "1", "--policy-wait", "40"],
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(early.running(), "{}", early.tail());
     let mut router = s.router("router-2");
+    assert!(early.wait_exit(60).unwrap().success(), "{}", early.tail());
+    let text = log_text(&early);
+    assert!(
+        text.contains("policy accepted: signature and SHA-256 verified"),
+        "{text}"
+    );
+    assert_eq!(
+        last_json(&text).expect("result line")["policy_version"].as_u64(),
+        Some(final_version)
+    );
     let line = walks(&s, "deploy-after-restart", run, 2.0);
     assert_eq!(line["policy_version"].as_u64(), Some(final_version));
 
@@ -484,7 +504,7 @@ fn preempted_run_publishes_no_final_policy_until_resumed() {
     let store = dir.join("store");
     let config = small_config(&dir, 32, 400, 1);
     let run = "preempt";
-    let router = Proc::spawn(
+    let mut router = Proc::spawn(
         &dir,
         "router",
         &bins.broker,
@@ -496,7 +516,7 @@ fn preempted_run_publishes_no_final_policy_until_resumed() {
         ]),
     )
     .unwrap();
-    std::thread::sleep(Duration::from_millis(500));
+    router.wait_log("broker router up", 30).unwrap();
     let learner = |name: &str, extra: &[&str]| {
         let mut a = args(&[
             "local",
