@@ -7,9 +7,9 @@
 
 use candle_core::{Device, Tensor, Var};
 use learner::fused_mlp::{LayerParams, MlpWorkspace};
-use learner::ppo::{NetworkPass, Ppo, PpoConfig, ProximalPolicy, UpdateStats};
-use learner::storage::{RolloutStorage, Transition};
-use rand::{Rng, SeedableRng};
+use learner::ppo::{NetworkPass, Ppo, PpoConfig, ProximalPolicy, SyntheticRollout, UpdateStats};
+use learner::storage::RolloutStorage;
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn bits(v: &[f32]) -> Vec<u32> {
@@ -106,37 +106,17 @@ fn config(proximal: ProximalPolicy, scale: bool) -> PpoConfig {
 /// A synthetic rollout (random observations and rewards, actions from the policy), from
 /// `seed`.
 fn rollout(ppo: &mut Ppo, seed: u64) -> RolloutStorage {
-    let (steps, envs) = (12, 200);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut st = RolloutStorage::new(steps, envs, OBS, ACTIONS);
-    let mut obs = vec![0.0f32; envs * OBS];
-    let mut rewards = vec![0.0f32; envs];
-    let mut done = vec![false; envs];
-    let trunc = vec![false; envs];
-    for _ in 0..steps {
-        obs.iter_mut()
-            .for_each(|o| *o = rng.random_range(-2.0..2.0));
-        rewards
-            .iter_mut()
-            .for_each(|r| *r = rng.random_range(-0.1..0.1));
-        done.iter_mut().for_each(|d| *d = rng.random_bool(0.02));
-        let out = ppo.act(&obs).unwrap();
-        st.add(&Transition {
-            obs: &obs,
-            actions: &out.actions,
-            log_probs: &out.log_probs,
-            values: &out.values,
-            mu: &out.mu,
-            sigma: &out.sigma,
-            rewards: &rewards,
-            terminated: &done,
-            truncated: &trunc,
-            timeout_obs: &obs,
-        })
-        .unwrap();
+    SyntheticRollout {
+        steps: 12,
+        envs: 200,
+        obs_dim: OBS,
+        obs: -2.0..2.0,
+        reward: -0.1..0.1,
+        p_terminated: 0.02,
+        p_truncated: None,
     }
-    ppo.compute_returns(&mut st, &obs).unwrap();
-    st
+    .collect(ppo, &mut ChaCha8Rng::seed_from_u64(seed))
+    .unwrap()
 }
 
 fn same_stats(a: &UpdateStats, b: &UpdateStats, what: &str) {

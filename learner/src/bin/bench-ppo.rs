@@ -21,9 +21,8 @@ use anyhow::Result;
 use candle_core::Device;
 use clap::Parser;
 use deploy::obs::ObsSpace;
-use learner::ppo::{NetworkPass, Ppo, PpoConfig, UpdateStats};
-use learner::storage::{RolloutStorage, Transition};
-use rand::{Rng, SeedableRng};
+use learner::ppo::{NetworkPass, Ppo, PpoConfig, SyntheticRollout, UpdateStats};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// PyTorch 2.15, 2 threads, same update (measured on this machine).
@@ -162,39 +161,16 @@ fn main() -> Result<()> {
     let mut ppo = Ppo::new(obs_dim, 12, cfg, &dev)?;
 
     // A synthetic rollout: random observations, actions sampled by the policy.
-    let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let mut st = RolloutStorage::new(steps, envs, obs_dim, 12);
-    let mut obs = vec![0.0f32; envs * obs_dim];
-    let mut rewards = vec![0.0f32; envs];
-    let mut terminated = vec![false; envs];
-    let mut truncated = vec![false; envs];
-    for _ in 0..steps {
-        obs.iter_mut()
-            .for_each(|o| *o = rng.random_range(-1.0..1.0));
-        rewards
-            .iter_mut()
-            .for_each(|r| *r = rng.random_range(0.0..0.1));
-        terminated
-            .iter_mut()
-            .for_each(|t| *t = rng.random_bool(0.002));
-        truncated
-            .iter_mut()
-            .for_each(|t| *t = rng.random_bool(0.002));
-        let out = ppo.act(&obs)?;
-        st.add(&Transition {
-            obs: &obs,
-            actions: &out.actions,
-            log_probs: &out.log_probs,
-            values: &out.values,
-            mu: &out.mu,
-            sigma: &out.sigma,
-            rewards: &rewards,
-            terminated: &terminated,
-            truncated: &truncated,
-            timeout_obs: &obs,
-        })?;
+    let st = SyntheticRollout {
+        steps,
+        envs,
+        obs_dim,
+        obs: -1.0..1.0,
+        reward: 0.0..0.1,
+        p_terminated: 0.002,
+        p_truncated: Some(0.002),
     }
-    ppo.compute_returns(&mut st, &obs)?;
+    .collect(&mut ppo, &mut ChaCha8Rng::seed_from_u64(2))?;
 
     // Baselines first (glibc's default malloc cannot be restored once changed).
     let time_variant = |ppo: &mut Ppo| -> Result<(Vec<UpdateStats>, UpdateStats)> {

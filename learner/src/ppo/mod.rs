@@ -44,6 +44,7 @@ mod learner;
 mod loss;
 mod proximal;
 mod stats;
+mod synthetic;
 mod update;
 
 pub use config::{NetworkPass, PpoConfig, ProximalPolicy, Schedule};
@@ -54,3 +55,4 @@ pub use learner::{ActOutput, Ppo};
 pub use loss::{ppo_loss, ppo_loss_at, Loss, LossInputs};
 pub use proximal::PROXIMAL_WEIGHT_MAX;
 pub use stats::{UpdateStats, UpdateTiming};
+pub use synthetic::SyntheticRollout;
