@@ -85,6 +85,8 @@ fn policy_sha_after_replay(tag: &str) -> String {
     // The golden was recorded with rsl_rl's update; forward_cpu's decoupled one is the same
     // on lag-0 data only up to rounding (`proximal.rs`).
     cfg.ppo.proximal_policy = learner::ppo::ProximalPolicy::Behaviour;
+    // …and with the full preset's observation alone (forward_cpu adds h and g_c).
+    cfg.env.obs_extra.clear();
     let out = std::env::temp_dir().join(format!("cpgrl-replay-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     cfg.out_dir = Some(out.clone());
