@@ -129,6 +129,28 @@ fn policy_samples_are_checked() {
     assert!(rejects.get(RejectReason::Truncated) >= 6);
 }
 
+/// A zenoh router on a free 127.0.0.1 port and a robot link config for it (robot a1,
+/// trusting [`trusted`]).
+fn router_and_link(select: PolicySelect) -> (zenoh::Session, String, LinkConfig) {
+    let port = crate::common::net::free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let router = zenoh::open(session::router_config(&[&ep]).unwrap())
+        .wait()
+        .unwrap();
+    let cfg = LinkConfig {
+        connect: vec![ep.clone()],
+        zenoh_config: None,
+        tls: None,
+        run_id: RUN.into(),
+        robot_id: "a1".into(),
+        select,
+        trusted: vec![trusted().public_key()],
+        lease_ms: 3000,
+        command_queue: 4,
+    };
+    (router, ep, cfg)
+}
+
 fn next_event(link: &RobotLink) -> PolicyEvent {
     link.recv_event(Duration::from_secs(5))
         .expect("policy event within 5 s")
@@ -136,11 +158,7 @@ fn next_event(link: &RobotLink) -> PolicyEvent {
 
 #[test]
 fn live_policy_and_command_keys() {
-    let port = crate::common::net::free_port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let router = zenoh::open(session::router_config(&[&ep]).unwrap())
-        .wait()
-        .unwrap();
+    let (router, ep, cfg) = router_and_link(PolicySelect::Version(5));
     let keys = RunKeys::new(RUN).unwrap();
     // A learner-style `policy/latest` queryable that exists before the robot connects.
     let latest = encode(RUN, 5, &learner_policy(&trusted(), policy_file(5, 0.2)));
@@ -155,17 +173,6 @@ fn live_policy_and_command_keys() {
         .wait()
         .unwrap();
 
-    let cfg = LinkConfig {
-        connect: vec![ep.clone()],
-        zenoh_config: None,
-        tls: None,
-        run_id: RUN.into(),
-        robot_id: "a1".into(),
-        select: PolicySelect::Version(5),
-        trusted: vec![trusted().public_key()],
-        lease_ms: 3000,
-        command_queue: 4,
-    };
     let (link, cmds) = RobotLink::open(&cfg).unwrap();
     assert_eq!(link.fetch_existing(Duration::from_secs(2)), 1);
     match next_event(&link) {
@@ -329,23 +336,8 @@ fn live_policy_and_command_keys() {
 
 #[test]
 fn a_waiting_robot_asks_the_store_again_until_it_answers() {
-    let port = crate::common::net::free_port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let router = zenoh::open(session::router_config(&[&ep]).unwrap())
-        .wait()
-        .unwrap();
+    let (router, _ep, cfg) = router_and_link(PolicySelect::Final);
     let keys = RunKeys::new(RUN).unwrap();
-    let cfg = LinkConfig {
-        connect: vec![ep.clone()],
-        zenoh_config: None,
-        tls: None,
-        run_id: RUN.into(),
-        robot_id: "a1".into(),
-        select: PolicySelect::Final,
-        trusted: vec![trusted().public_key()],
-        lease_ms: 3000,
-        command_queue: 4,
-    };
     let (link, _cmds) = RobotLink::open(&cfg).unwrap();
     // Nothing serves the final policy yet: the first ask gets nothing, and nothing is
     // published, so the subscription alone never delivers it.
