@@ -286,30 +286,8 @@ impl Proc {
 
     /// Wait until the log contains `needle` (bounded); fails early if the process exits.
     pub fn wait_log(&mut self, needle: &str, secs: u64) -> Result<()> {
-        let t = Instant::now();
-        loop {
-            if std::fs::read_to_string(&self.log)
-                .unwrap_or_default()
-                .contains(needle)
-            {
-                return Ok(());
-            }
-            if let Some(s) = self.child.try_wait()? {
-                bail!(
-                    "{} exited ({s}) before logging {needle:?}\n{}",
-                    self.name,
-                    self.tail()
-                );
-            }
-            if t.elapsed() > Duration::from_secs(secs) {
-                bail!(
-                    "{} did not log {needle:?} within {secs} s\n{}",
-                    self.name,
-                    self.tail()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        wait_for_log(&self.log, needle, secs, &mut self.child)
+            .with_context(|| format!("{}\n{}", self.name, self.tail()))
     }
 
     /// Last lines of the log.
@@ -317,6 +295,27 @@ impl Proc {
         let s = std::fs::read_to_string(&self.log).unwrap_or_default();
         let lines: Vec<&str> = s.lines().collect();
         lines[lines.len().saturating_sub(30)..].join("\n")
+    }
+}
+
+/// Wait until the file `log` contains `needle`, polled every 50 ms for up to `secs`;
+/// fails early when `child`, the process writing it, has exited.
+pub fn wait_for_log(log: &Path, needle: &str, secs: u64, child: &mut Child) -> Result<()> {
+    let t = Instant::now();
+    loop {
+        if std::fs::read_to_string(log)
+            .unwrap_or_default()
+            .contains(needle)
+        {
+            return Ok(());
+        }
+        if let Some(s) = child.try_wait()? {
+            bail!("exited ({s}) before logging {needle:?}");
+        }
+        if t.elapsed() > Duration::from_secs(secs) {
+            bail!("did not log {needle:?} within {secs} s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 

@@ -80,19 +80,13 @@ impl Piped {
         self.stdin.flush().expect("flush");
     }
 
-    fn wait_for(&self, needle: &str, secs: u64) {
-        let t = std::time::Instant::now();
-        loop {
-            let text = std::fs::read_to_string(&self.log).unwrap_or_default();
-            if text.contains(needle) {
-                return;
-            }
-            assert!(
-                t.elapsed().as_secs() < secs,
-                "no {needle:?} in {} within {secs} s:\n{text}",
-                self.log.display()
+    fn wait_for(&mut self, needle: &str, secs: u64) {
+        if let Err(e) = cpgrl_e2e::wait_for_log(&self.log, needle, secs, &mut self.child) {
+            panic!(
+                "{}: {e}:\n{}",
+                self.log.display(),
+                std::fs::read_to_string(&self.log).unwrap_or_default()
             );
-            std::thread::sleep(std::time::Duration::from_millis(50));
         }
     }
 
