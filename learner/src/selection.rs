@@ -71,7 +71,9 @@ pub struct SelectionConfig {
     pub g_c: f64,
     /// Export the best evaluated snapshot as the run's `policy.safetensors` (and
     /// `policy/final`) instead of the last policy; the last goes to
-    /// `policy_final.safetensors`. Needs `interval > 0`; not with `average_snapshots`.
+    /// `policy_final.safetensors`. Needs `interval > 0`. With `average_snapshots` the
+    /// evaluated snapshots are the weight averages of the last save points, so the best
+    /// average is exported.
     pub export_best: bool,
 }
 

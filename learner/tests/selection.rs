@@ -195,15 +195,72 @@ fn export_best_writes_the_best_snapshot_as_the_run_policy() {
     assert_eq!(last.meta.policy_version, 4);
 }
 
+/// `export_best` with `average_snapshots = 2`: every evaluation scores the weight average
+/// of the last two save points up to it (the first, with one save point, the policy
+/// itself), and the run exports the best of those averages, reproducible by `eval`.
+#[test]
+fn export_best_with_averaging_scores_and_exports_the_averages() {
+    use learner::blend::average;
+    let dir = scratch("export-avg");
+    let mut cfg = tiny(&dir, 6);
+    cfg.eval.export_best = true;
+    cfg.average_snapshots = 2;
+    cfg.keep_snapshots = true;
+    cfg.validate().unwrap();
+    Runner::new(cfg.clone(), false)
+        .unwrap()
+        .train(false)
+        .unwrap();
+    let h = history(&dir);
+    assert_eq!(
+        h.iter().map(|s| s.iteration).collect::<Vec<_>>(),
+        vec![2, 4, 6]
+    );
+    let snap = |i: u64| PolicyFile::load(dir.join(format!("snapshots/policy_{i:06}.safetensors")));
+    let candidates = [
+        snap(2).unwrap(),
+        average(&[&snap(2).unwrap(), &snap(4).unwrap()]).unwrap(),
+        average(&[&snap(4).unwrap(), &snap(6).unwrap()]).unwrap(),
+    ];
+    for (row, file) in h.iter().zip(&candidates) {
+        for (c, want) in cfg.eval.commands.iter().zip(&row.commands) {
+            let (res, _) = evaluate(file, &cfg.env, &cfg.eval.spec(*c)).unwrap();
+            assert!(
+                (score(*c, &outcomes(&res)) - want.score).abs() < 1e-12,
+                "iteration {}: the row scores the average",
+                row.iteration
+            );
+        }
+    }
+    let b = best(&dir);
+    let min = h.iter().map(|s| s.score).fold(f64::INFINITY, f64::min);
+    assert!((b.score - min).abs() < 1e-12);
+    let k = h.iter().position(|s| s.iteration == b.iteration).unwrap();
+    let exported = PolicyFile::load(dir.join("policy.safetensors")).unwrap();
+    assert_eq!(
+        exported.layers, candidates[k].layers,
+        "the best average is exported"
+    );
+    assert!(exported.meta.is_final());
+    let last = PolicyFile::load(dir.join("policy_final.safetensors")).unwrap();
+    assert_eq!(last.meta.policy_version, 6);
+    assert_ne!(last.layers, candidates[2].layers);
+}
+
 #[test]
 fn eval_section_is_validated() {
     let e = TrainConfig::from_toml_str("[eval]\nexport_best = true\n").unwrap_err();
     assert!(e.to_string().contains("export_best needs interval"), "{e}");
+    // With averaging, an evaluation scores the average of save points: it must be at one.
     let e = TrainConfig::from_toml_str(
-        "average_snapshots = 3\n[eval]\ninterval = 5\nexport_best = true\n",
+        "average_snapshots = 3\nsave_interval = 25\n[eval]\ninterval = 10\nexport_best = true\n",
     )
     .unwrap_err();
-    assert!(e.to_string().contains("set one"), "{e}");
+    assert!(e.to_string().contains("multiple of save_interval"), "{e}");
+    TrainConfig::from_toml_str(
+        "average_snapshots = 3\nsave_interval = 25\n[eval]\ninterval = 50\nexport_best = true\n",
+    )
+    .unwrap();
     let e = TrainConfig::from_toml_str("[eval]\ninterval = 5\ncommands = []\n").unwrap_err();
     assert!(e.to_string().contains("commands"), "{e}");
     let e = TrainConfig::from_toml_str("[eval]\ninterval = 5\nbogus = 1\n").unwrap_err();

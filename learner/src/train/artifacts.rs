@@ -156,10 +156,6 @@ pub fn averaged_policy(
     let points = save_point_snapshots(out, cfg.save_interval, iteration)?;
     let last = &points[points.len().saturating_sub(cfg.average_snapshots)..];
     if last.len() < 2 {
-        tracing::warn!(
-            save_points = last.len(),
-            "average_snapshots: fewer than two save points, exporting the last policy"
-        );
         return Ok(None);
     }
     let files = last
@@ -168,9 +164,9 @@ pub fn averaged_policy(
         .collect::<Result<Vec<_>, _>>()?;
     let refs: Vec<&PolicyFile> = files.iter().collect();
     let avg = crate::blend::average(&refs)?;
-    tracing::info!(
+    tracing::debug!(
         iterations = ?last.iter().map(|(i, _)| *i).collect::<Vec<_>>(),
-        "policy.safetensors is the weight average of these save points"
+        "averaged these save points"
     );
     Ok(Some(avg))
 }
@@ -196,8 +192,19 @@ pub fn write_final_policy(
         Some(avg) => {
             last.write_atomic(out.join("policy_final.safetensors"))?;
             avg.write_atomic(&policy_path)?;
+            tracing::info!(
+                last_save_points = cfg.average_snapshots,
+                "policy.safetensors is the weight average of the last save points"
+            );
         }
-        None => last.write_atomic(&policy_path)?,
+        None => {
+            if cfg.average_snapshots >= 2 && last.meta.is_final() {
+                tracing::warn!(
+                    "average_snapshots: fewer than two save points, exporting the last policy"
+                );
+            }
+            last.write_atomic(&policy_path)?
+        }
     }
     Ok(avg)
 }

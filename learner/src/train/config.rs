@@ -50,7 +50,9 @@ pub struct TrainConfig {
     /// `policy.safetensors` — stochastic weight averaging over the late snapshots; the
     /// last iteration's own policy is then `policy_final.safetensors`. 0 (default) = off;
     /// otherwise ≥ 2. Those save points are kept in `snapshots/` (older ones removed
-    /// unless `keep_snapshots`), so a resumed run averages them too.
+    /// unless `keep_snapshots`), so a resumed run averages them too. With `[eval]` on, each
+    /// evaluation scores this average at its iteration (what the run would export if it
+    /// ended there), and `export_best` exports the best of those averages.
     pub average_snapshots: usize,
     /// Start episodes at random lengths (rsl_rl `init_at_random_ep_len`).
     pub stagger_episodes: bool,
@@ -146,9 +148,13 @@ impl TrainConfig {
         if self.average_snapshots == 1 {
             return bad("average_snapshots must be 0 (off) or ≥ 2");
         }
-        if self.average_snapshots >= 2 && self.eval.export_best {
+        if self.average_snapshots >= 2
+            && self.eval.interval > 0
+            && !self.eval.interval.is_multiple_of(self.save_interval)
+        {
             return bad(
-                "[eval] export_best and average_snapshots both choose policy.safetensors: set one",
+                "with average_snapshots, [eval] interval must be a multiple of save_interval \
+                 (an evaluation scores the average of the save points up to it)",
             );
         }
         if let Some(lr) = self.ppo.critic_learning_rate {

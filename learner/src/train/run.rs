@@ -7,8 +7,10 @@
 //!     update ← values → GAE → PPO               the learning step, [`super::learn`]
 //!     publish policy v+1; log the iteration
 //!     every save_interval: checkpoint, policy_latest, snapshots
-//!     when due: the deterministic evaluation ([`crate::selection`])
-//! checkpoint; final evaluation; policy.safetensors (or the weight average); source.finish
+//!     when due: the deterministic evaluation ([`crate::selection`]) of the policy, or
+//!         with average_snapshots of the average of the last save points
+//! checkpoint; policy.safetensors (or the weight average); final evaluation;
+//! with export_best policy.safetensors ← the best evaluated; source.finish
 //! ```
 
 use super::{artifacts, batch, Batch, RunnerError, TrainConfig};
@@ -170,8 +172,10 @@ pub fn train(
             artifacts::save_checkpoint(ppo, cfg, meta, out, source.mode())?;
         }
         if sel.due(ppo.iteration) {
+            let policy = ppo.export_policy(meta.clone())?;
+            let averaged = artifacts::averaged_policy(cfg, out, ppo.iteration)?;
             sel.evaluate(
-                &ppo.export_policy(meta.clone())?,
+                averaged.as_ref().unwrap_or(&policy),
                 ppo.iteration,
                 log.wall_s(),
             )?;
@@ -179,14 +183,6 @@ pub fn train(
     }
     bar.finish();
     artifacts::save_checkpoint(ppo, cfg, meta, out, source.mode())?;
-    // (An interrupted run stops without it: the resumed run evaluates where it ends.)
-    if complete && sel.due_final(ppo.iteration) {
-        sel.evaluate(
-            &ppo.export_policy(meta.clone())?,
-            ppo.iteration,
-            log.wall_s(),
-        )?;
-    }
     // Export.
     let mut last_meta = meta.clone();
     if !complete {
@@ -194,6 +190,11 @@ pub fn train(
     }
     let last = ppo.export_policy(last_meta)?;
     let mut avg = artifacts::write_final_policy(cfg, out, ppo.iteration, &last)?;
+    // The final evaluation scores what the run exports without [eval] (an interrupted run
+    // stops without it: the resumed run evaluates where it ends).
+    if complete && sel.due_final(ppo.iteration) {
+        sel.evaluate(avg.as_ref().unwrap_or(&last), ppo.iteration, log.wall_s())?;
+    }
     if complete && cfg.eval.export_best {
         if let (Some(best), Some(row)) = (sel.best_policy()?, sel.best()) {
             last.write_atomic(out.join("policy_final.safetensors"))?;
