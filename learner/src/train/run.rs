@@ -172,13 +172,11 @@ pub fn train(
             artifacts::save_checkpoint(ppo, cfg, meta, out, source.mode())?;
         }
         if sel.due(ppo.iteration) {
-            let policy = ppo.export_policy(meta.clone())?;
-            let averaged = artifacts::averaged_policy(cfg, out, ppo.iteration)?;
-            sel.evaluate(
-                averaged.as_ref().unwrap_or(&policy),
-                ppo.iteration,
-                log.wall_s(),
-            )?;
+            let candidate = match artifacts::averaged_policy(cfg, out, ppo.iteration)? {
+                Some(avg) => avg,
+                None => ppo.export_policy(meta.clone())?,
+            };
+            sel.evaluate(&candidate, ppo.iteration, log.wall_s())?;
         }
     }
     bar.finish();
